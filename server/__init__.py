@@ -1,0 +1,1 @@
+"""Feedback server: FastAPI app, database, API contract, array format and HTTP client."""

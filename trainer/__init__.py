@@ -1,0 +1,1 @@
+"""LEOPARD reward learning, agents, environments and the trainer daemon."""

@@ -1,0 +1,1 @@
+"""The viser web UI: label clips, upload and rank demonstrations, watch training."""
