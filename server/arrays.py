@@ -18,7 +18,7 @@ from __future__ import annotations
 import io
 import zipfile
 from collections.abc import Mapping
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from pydantic import BaseModel, Field
@@ -60,7 +60,8 @@ class EnvArraySpec(BaseModel):
 def encode_npz(arrays: Mapping[str, np.ndarray]) -> bytes:
     """Serialise arrays to compressed npz bytes."""
     buffer = io.BytesIO()
-    np.savez_compressed(buffer, **{k: np.asarray(v) for k, v in arrays.items()})
+    payload: dict[str, Any] = {k: np.asarray(v) for k, v in arrays.items()}
+    np.savez_compressed(buffer, **payload)
     return buffer.getvalue()
 
 
