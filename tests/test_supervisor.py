@@ -1,0 +1,75 @@
+"""The process supervisor behind `leopard up`, driven with real child processes."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+SCRIPT = textwrap.dedent(
+    """
+    import sys
+    from leopard.supervisor import ProcessSpec, Supervisor
+
+    pid_log = open(sys.argv[1], "a", buffering=1)
+    sleeper = [sys.executable, "-c", "import time; print('ready', flush=True); time.sleep(600)"]
+    specs = [
+        ProcessSpec("steady", sleeper),
+        ProcessSpec("phoenix", sleeper, restart=True),
+    ]
+    supervisor = Supervisor(specs, on_start=lambda name, pid: pid_log.write(f"{name} {pid}\\n"))
+    sys.exit(supervisor.run())
+    """
+)
+
+
+def read_pids(path: Path) -> list[tuple[str, int]]:
+    if not path.exists():
+        return []
+    rows = [line.split() for line in path.read_text().splitlines() if line.strip()]
+    return [(name, int(pid)) for name, pid in rows]
+
+
+def wait_for(predicate, timeout: float = 20.0) -> None:  # type: ignore[no-untyped-def]
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return
+        time.sleep(0.1)
+    raise AssertionError("condition not reached in time")
+
+
+def alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    # A zombie still answers kill(0); read its state to tell.
+    stat = Path(f"/proc/{pid}/stat")
+    return stat.exists() and stat.read_text().split()[2] != "Z"
+
+
+def test_restarts_a_killed_child_and_stops_everything_on_sigint(tmp_path: Path) -> None:
+    script, pid_log = tmp_path / "sup.py", tmp_path / "pids.txt"
+    script.write_text(SCRIPT)
+    supervisor = subprocess.Popen(
+        [sys.executable, str(script), str(pid_log)], stdout=subprocess.PIPE, text=True
+    )
+    wait_for(lambda: len(read_pids(pid_log)) == 2)
+    first = dict(read_pids(pid_log))
+    os.kill(first["phoenix"], signal.SIGKILL)
+    wait_for(lambda: len(read_pids(pid_log)) == 3)
+    name, restarted_pid = read_pids(pid_log)[-1]
+    assert name == "phoenix" and restarted_pid != first["phoenix"]
+    assert alive(first["steady"])
+
+    supervisor.send_signal(signal.SIGINT)
+    out, _ = supervisor.communicate(timeout=30)
+    assert supervisor.returncode == 0
+    assert not any(alive(pid) for _, pid in read_pids(pid_log))
+    assert "[ steady] ready" in out
+    assert "phoenix died" in out
