@@ -1,0 +1,106 @@
+"""The synthetic feedback source and a pluggable reward-model objective."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+from trainer.config import RewardTrainingConfig
+from trainer.dataset import FeedbackBatch, FeedbackDataset
+from trainer.envs.cliff_walking import trajectory_rewards
+from trainer.reward_net import RewardNet, fragment_returns
+from trainer.reward_training import train_reward_model
+from trainer.synthetic import SyntheticFeedback, preference_rewards_for, true_rewards
+from trainer.teacher import Teacher
+from trainer.types import DemonstrationSet, Fragment, Trajectory
+
+UP, RIGHT = 0, 1
+
+
+def _cliff(actions: list[int]) -> Trajectory:
+    env = gym.make("leopard/CliffWalking-v0")
+    cell, _ = env.reset(seed=0)
+    cells, rewards = [cell], []
+    for action in actions:
+        cell, reward, *_ = env.step(action)
+        cells.append(cell)
+        rewards.append(reward)
+    return Trajectory(np.array(cells), np.array(actions), np.array(rewards))
+
+
+def test_rational_teacher_prefers_the_higher_shaped_return_on_cliff_walking() -> None:
+    # Both walk without falling: the true reward (-1 per step) cannot tell them apart, the
+    # shaped one prefers the walk that gets closer to the goal.
+    towards_goal = _cliff([UP] + [RIGHT] * 15)
+    stays_left = _cliff([UP] * 16)
+    assert towards_goal.true_return == stays_left.true_return
+    source = SyntheticFeedback(
+        rng=np.random.default_rng(0),
+        teacher=Teacher(beta=math.inf),
+        step_rewards=preference_rewards_for("leopard/CliffWalking-v0"),
+    )
+    a, b = Fragment(0, 0, 16), Fragment(1, 0, 16)
+    (answer,) = source.preferences([stays_left, towards_goal], [(a, b)])
+    assert answer.better == b
+    _, shaped = trajectory_rewards(towards_goal.observations, towards_goal.actions)
+    assert source.fragment_return(towards_goal, b) == pytest.approx(float(shaped.sum()))
+
+
+def test_paper_teacher_answers_with_sigmoid_frequency_and_skips_are_dropped() -> None:
+    high = Trajectory(np.zeros(3), np.zeros(2, dtype=np.int64), np.array([1.0, 0.0]))
+    low = Trajectory(np.zeros(3), np.zeros(2, dtype=np.int64), np.array([0.0, 0.0]))
+    source = SyntheticFeedback(rng=np.random.default_rng(1))
+    pairs = [(Fragment(0, 0, 2), Fragment(1, 0, 2))] * 4000
+    answers = source.preferences([high, low], pairs)
+    share_a = np.mean([p.choice == "a" for p in answers])
+    assert share_a == pytest.approx(1 / (1 + math.exp(-1.0)), abs=0.025)
+    skipping = SyntheticFeedback(rng=np.random.default_rng(1), teacher=Teacher(skip_threshold=5))
+    assert skipping.preferences([high, low], pairs[:10]) == []
+
+
+def test_demonstrations_are_handed_back_and_unknown_rewards_rejected() -> None:
+    demos = DemonstrationSet(positives=(_cliff([UP]),))
+    assert (
+        SyntheticFeedback(rng=np.random.default_rng(0), demonstrations=demos).demonstrations()
+        == demos
+    )
+    with pytest.raises(ValueError, match="ground-truth rewards"):
+        true_rewards(Trajectory(np.zeros(2), np.zeros(1, dtype=np.int64)))
+    assert preference_rewards_for("leopard/LunarLander-v0") is true_rewards
+
+
+class _RegressTrueReturns:
+    """A stand-in objective: regress fragment returns onto the true ones (MSE)."""
+
+    def __init__(self, dataset: FeedbackDataset, config: RewardTrainingConfig) -> None:
+        self.dataset = dataset
+
+    def __call__(self, model: RewardNet, batch: FeedbackBatch) -> torch.Tensor:
+        items = [self.dataset.agent[i] for i in batch.agent]
+        targets = torch.tensor([t.true_return for t in items], dtype=torch.float32)
+        return torch.mean((fragment_returns(model, items) - targets) ** 2)
+
+
+def test_train_reward_model_uses_a_plugged_in_objective() -> None:
+    rng = np.random.default_rng(2)
+    pool = tuple(
+        Trajectory(
+            obs := rng.normal(size=(11, 2)).astype(np.float32),
+            np.zeros((10, 1), dtype=np.float32),
+            obs[1:, 0].astype(np.float64),
+        )
+        for _ in range(16)
+    )
+    # One positive demo so the dataset states an order; the objective ignores it.
+    dataset = FeedbackDataset(agent=pool, positives=(pool[0],))
+    model = RewardNet(gym.spaces.Box(-np.inf, np.inf, (2,)), gym.spaces.Box(-1, 1, (1,)))
+    config = RewardTrainingConfig(tolerance=1e-12, max_epochs_smallest=50)
+    result = train_reward_model(
+        model, dataset, rng=rng, config=config, loss_factory=_RegressTrueReturns
+    )
+    assert result.steps == 50
+    assert result.losses[-1] < 0.2 * result.losses[0]

@@ -1,0 +1,165 @@
+"""The learnt reward ``R_theta(s, a, s')``: an MLP over transitions.
+
+Discrete observations and actions are one-hot encoded; Box observations are standardised with
+running statistics (`RewardNet.update_normalizer`). A fragment's return is the sum of its
+per-transition rewards, computed for a whole batch of fragments in one forward pass.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import gymnasium as gym
+import numpy as np
+import torch
+from torch import nn
+
+from trainer.config import RewardNetConfig
+from trainer.types import Trajectory
+
+_ACTIVATIONS = {"relu": nn.ReLU, "tanh": nn.Tanh, "leaky_relu": nn.LeakyReLU}
+
+
+def _space_width(space: gym.Space) -> int:
+    if isinstance(space, gym.spaces.Discrete):
+        return int(space.n)
+    if isinstance(space, gym.spaces.Box):
+        return int(np.prod(space.shape))
+    raise TypeError(f"only Box and Discrete spaces are supported, got {type(space).__name__}")
+
+
+@dataclass(frozen=True)
+class TransitionBatch:
+    """The transitions of n trajectories or fragments, concatenated.
+
+    Attributes:
+        obs, next_obs: ``[N, *obs_shape]`` (int64 ``[N]`` for Discrete).
+        act: ``[N, *act_shape]`` (int64 ``[N]`` for Discrete).
+        segment: ``[N]`` int64, which of the n items each transition belongs to.
+        lengths: ``[n]`` int64 transitions per item.
+    """
+
+    obs: torch.Tensor
+    act: torch.Tensor
+    next_obs: torch.Tensor
+    segment: torch.Tensor
+    lengths: torch.Tensor
+
+    def __post_init__(self) -> None:
+        rows = self.obs.shape[0]
+        if not (self.act.shape[0] == self.next_obs.shape[0] == self.segment.shape[0] == rows):
+            raise ValueError("obs, act, next_obs and segment must have the same number of rows")
+        if int(self.lengths.sum()) != rows:
+            raise ValueError(f"lengths sum to {int(self.lengths.sum())}, not {rows} transitions")
+
+    @classmethod
+    def from_trajectories(cls, trajectories: Sequence[Trajectory]) -> TransitionBatch:
+        """Concatenate trajectories (fragments already sliced) into one batch."""
+        if not trajectories:
+            raise ValueError("a transition batch needs at least one trajectory")
+        lengths = np.array([t.length for t in trajectories], dtype=np.int64)
+        return cls(
+            obs=torch.as_tensor(np.concatenate([t.observations[:-1] for t in trajectories])),
+            act=torch.as_tensor(np.concatenate([t.actions for t in trajectories])),
+            next_obs=torch.as_tensor(np.concatenate([t.observations[1:] for t in trajectories])),
+            segment=torch.as_tensor(np.repeat(np.arange(len(lengths)), lengths)),
+            lengths=torch.as_tensor(lengths),
+        )
+
+
+class RewardNet(nn.Module):
+    """MLP reward over the transition parts named in ``config.inputs``.
+
+    Args:
+        observation_space: Box or Discrete.
+        action_space: Box or Discrete.
+        config: architecture and inputs.
+    """
+
+    # Buffers (saved with the weights): running observation statistics.
+    obs_mean: torch.Tensor
+    obs_var: torch.Tensor
+    obs_count: torch.Tensor
+
+    def __init__(
+        self,
+        observation_space: gym.Space,
+        action_space: gym.Space,
+        config: RewardNetConfig | None = None,
+    ) -> None:
+        super().__init__()
+        self.config = config or RewardNetConfig()
+        self.observation_space = observation_space
+        self.action_space = action_space
+        obs_width = _space_width(observation_space)
+        widths = {"obs": obs_width, "act": _space_width(action_space), "next_obs": obs_width}
+        layers: list[nn.Module] = []
+        width = sum(widths[name] for name in self.config.inputs)
+        for hidden in self.config.hidden_sizes:
+            layers += [nn.Linear(width, hidden), _ACTIVATIONS[self.config.activation]()]
+            width = hidden
+        layers.append(nn.Linear(width, 1))
+        self.mlp = nn.Sequential(*layers)
+        self.register_buffer("obs_mean", torch.zeros(obs_width))
+        self.register_buffer("obs_var", torch.ones(obs_width))
+        self.register_buffer("obs_count", torch.zeros((), dtype=torch.float64))
+
+    def update_normalizer(self, observations: np.ndarray | torch.Tensor) -> None:
+        """Fold ``[M, *obs_shape]`` observations into the running mean and variance."""
+        if isinstance(self.observation_space, gym.spaces.Discrete):
+            return
+        batch = torch.as_tensor(observations, dtype=torch.float64).reshape(len(observations), -1)
+        count = float(self.obs_count)
+        new_count = count + batch.shape[0]
+        mean, var = batch.mean(0), batch.var(0, unbiased=False)
+        delta = mean - self.obs_mean.double()
+        # Chan et al.'s parallel update: exact for any split of the data into batches.
+        merged_mean = self.obs_mean.double() + delta * batch.shape[0] / new_count
+        merged_m2 = (
+            self.obs_var.double() * count
+            + var * batch.shape[0]
+            + delta**2 * count * batch.shape[0] / new_count
+        )
+        self.obs_mean.copy_(merged_mean)
+        self.obs_var.copy_(merged_m2 / new_count)
+        self.obs_count.fill_(new_count)
+
+    def _encode_obs(self, obs: torch.Tensor) -> torch.Tensor:
+        if isinstance(self.observation_space, gym.spaces.Discrete):
+            return nn.functional.one_hot(obs.long(), int(self.observation_space.n)).float()
+        flat = obs.float().reshape(obs.shape[0], -1)
+        if not self.config.normalize_observations or float(self.obs_count) == 0:
+            return flat
+        return (flat - self.obs_mean) / torch.sqrt(self.obs_var + 1e-8)
+
+    def _encode_act(self, act: torch.Tensor) -> torch.Tensor:
+        if isinstance(self.action_space, gym.spaces.Discrete):
+            return nn.functional.one_hot(act.long(), int(self.action_space.n)).float()
+        return act.float().reshape(act.shape[0], -1)
+
+    def forward(self, obs: torch.Tensor, act: torch.Tensor, next_obs: torch.Tensor) -> torch.Tensor:
+        """Per-transition rewards ``[N]`` for ``obs [N, ...]``, ``act [N, ...]``, ``next_obs``."""
+        parts = {
+            "obs": lambda: self._encode_obs(obs),
+            "act": lambda: self._encode_act(act),
+            "next_obs": lambda: self._encode_obs(next_obs),
+        }
+        features = torch.cat([parts[name]() for name in self.config.inputs], dim=1)
+        return self.mlp(features).squeeze(-1)
+
+    def batch_rewards(self, batch: TransitionBatch) -> torch.Tensor:
+        """Per-transition rewards ``[N]`` of a `TransitionBatch`."""
+        return self(batch.obs, batch.act, batch.next_obs)
+
+
+def segment_returns(rewards: torch.Tensor, batch: TransitionBatch) -> torch.Tensor:
+    """Sum per-transition ``rewards [N]`` into returns ``[n]`` of the batch's items."""
+    totals = rewards.new_zeros(len(batch.lengths))
+    return totals.index_add(0, batch.segment, rewards)
+
+
+def fragment_returns(model: RewardNet, trajectories: Sequence[Trajectory]) -> torch.Tensor:
+    """Learnt returns ``[n]`` of trajectories or sliced fragments, in one forward pass."""
+    batch = TransitionBatch.from_trajectories(trajectories)
+    return segment_returns(model.batch_rewards(batch), batch)

@@ -1,0 +1,121 @@
+"""TrainRewardModel (paper App. B.1): AdamW steps on independent batches until convergence."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+import torch
+
+from trainer.config import RewardTrainingConfig
+from trainer.dataset import FeedbackDataset, batch_sizes, sample_batch
+from trainer.leopard_loss import LeopardLoss, LossFactory
+from trainer.reward_net import RewardNet
+
+StopReason = Literal["converged", "max_epochs", "no_feedback"]
+
+
+@dataclass(frozen=True)
+class RewardTrainingResult:
+    """What one call of `train_reward_model` did.
+
+    Attributes:
+        losses: the training loss after each step.
+        stop_reason: "converged" (App. B.1.2 rule), "max_epochs" (the hard cap) or
+            "no_feedback" (nothing to learn from; no step taken).
+        max_steps: the hard cap that applied (0 without feedback).
+    """
+
+    losses: tuple[float, ...]
+    stop_reason: StopReason
+    max_steps: int
+
+    @property
+    def steps(self) -> int:
+        """Number of gradient steps taken."""
+        return len(self.losses)
+
+
+class ConvergenceRule:
+    """Stop once the loss changed by at most ``tolerance`` x the previous loss, ``patience``
+    times in a row (App. B.1.2)."""
+
+    def __init__(self, *, tolerance: float = 0.1, patience: int = 3) -> None:
+        self.tolerance = tolerance
+        self.patience = patience
+        self._previous: float | None = None
+        self._streak = 0
+
+    def update(self, loss: float) -> bool:
+        """Record a step's loss; True when training should stop."""
+        if self._previous is not None:
+            small = abs(loss - self._previous) <= self.tolerance * abs(self._previous)
+            self._streak = self._streak + 1 if small else 0
+        self._previous = loss
+        return self._streak >= self.patience
+
+
+def max_steps(dataset: FeedbackDataset, config: RewardTrainingConfig) -> int:
+    """The hard cap: ``max_epochs_smallest`` epochs of the smallest non-empty source."""
+    sizes = {name: n for name, n in dataset.source_sizes().items() if n > 0}
+    if not sizes:
+        return 0
+    smallest = min(sizes, key=lambda name: sizes[name])
+    steps_per_epoch = math.ceil(sizes[smallest] / batch_sizes(config)[smallest])
+    return config.max_epochs_smallest * steps_per_epoch
+
+
+def has_relations(dataset: FeedbackDataset) -> bool:
+    """Whether the dataset states any order at all."""
+    demos = len(dataset.positives) + len(dataset.negatives)
+    related_demos = demos > 0 and (len(dataset.agent) + demos > 1)
+    return related_demos or bool(dataset.strict_preferences)
+
+
+def train_reward_model(
+    model: RewardNet,
+    dataset: FeedbackDataset,
+    *,
+    rng: np.random.Generator,
+    config: RewardTrainingConfig | None = None,
+    loss_factory: LossFactory = LeopardLoss,
+    optimizer: torch.optim.Optimizer | None = None,
+) -> RewardTrainingResult:
+    """Fit ``model`` to ``dataset`` in place.
+
+    Args:
+        model: the reward model; its observation normaliser is first updated with the
+            dataset's full trajectories.
+        dataset: all feedback so far.
+        rng: draws the batches.
+        config: optimiser, batch sizes, betas, smoothness, stopping rule.
+        loss_factory: the objective (default LEOPARD); baselines plug in their own.
+        optimizer: pass one to keep AdamW's state across iterations; a new AdamW otherwise.
+
+    Returns:
+        The loss history and why training stopped.
+    """
+    config = config or RewardTrainingConfig()
+    cap = max_steps(dataset, config)
+    if cap == 0 or not has_relations(dataset):
+        return RewardTrainingResult(losses=(), stop_reason="no_feedback", max_steps=0)
+    full = dataset.full_trajectories()
+    if full:
+        model.update_normalizer(np.concatenate([t.observations for t in full]))
+    loss_fn = loss_factory(dataset, config)
+    optimizer = optimizer or torch.optim.AdamW(
+        model.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay
+    )
+    rule = ConvergenceRule(tolerance=config.tolerance, patience=config.patience)
+    losses: list[float] = []
+    for _ in range(cap):
+        loss = loss_fn(model, sample_batch(dataset, config, rng))
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        losses.append(float(loss.detach()))
+        if rule.update(losses[-1]):
+            return RewardTrainingResult(tuple(losses), "converged", cap)
+    return RewardTrainingResult(tuple(losses), "max_epochs", cap)

@@ -1,0 +1,230 @@
+"""Reward-rational partial orderings (RRPO): the orders and their negative log-likelihood.
+
+Paper, Section 3.1: each order ``<_j`` (rationality ``beta_j``) contributes, for every fragment
+``i`` with something below it,
+
+    logsumexp({beta_j R_i} ∪ {beta_j R_k : k <_j i}) - beta_j R_i,
+
+and zero for a fragment with nothing below it. Orders are stacked into dense boolean "below"
+masks over their own support (the fragments they mention), grouped by support size, so the
+loss is one masked logsumexp per group: memory grows with the square of the number of
+fragments an order relates, never with the number of transitions.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from trainer.types import Ranking
+
+
+def _transitive_closure(pairs: np.ndarray) -> np.ndarray:
+    """Close ``[p, 2]`` (lower, higher) pairs; raises ValueError on a cycle."""
+    support, compact = np.unique(pairs, return_inverse=True)
+    compact = compact.reshape(pairs.shape)
+    size = len(support)
+    reach = np.zeros((size, size), dtype=bool)
+    reach[compact[:, 0], compact[:, 1]] = True
+    # Repeated squaring reaches the fixpoint in log2(size) matrix products.
+    while True:
+        widened = reach | ((reach.astype(np.float32) @ reach.astype(np.float32)) > 0)
+        if np.array_equal(widened, reach):
+            break
+        reach = widened
+    on_cycle = np.flatnonzero(np.diag(reach))
+    if on_cycle.size:
+        members = [int(i) for i in support[on_cycle]]
+        raise ValueError(f"partial order has a cycle through fragments {members}")
+    lower, higher = np.nonzero(reach)
+    return np.stack([support[lower], support[higher]], axis=1)
+
+
+@dataclass(frozen=True)
+class PartialOrder:
+    """A strict partial order over fragment indices, with its rationality coefficient.
+
+    Attributes:
+        pairs: ``(lower, higher)`` index pairs; stored transitively closed and sorted.
+        beta: rationality ``beta_j > 0`` (larger means the feedback is trusted more).
+    """
+
+    pairs: tuple[tuple[int, int], ...]
+    beta: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.beta) and self.beta > 0):
+            raise ValueError(f"beta must be a positive finite number, got {self.beta}")
+        raw = np.asarray([(int(lo), int(hi)) for lo, hi in self.pairs], dtype=np.int64)
+        raw = raw.reshape(-1, 2)
+        if raw.size and raw.min() < 0:
+            raise ValueError(f"fragment indices must be >= 0, got {int(raw.min())}")
+        selfish = raw[raw[:, 0] == raw[:, 1], 0]
+        if selfish.size:
+            raise ValueError(f"fragment {int(selfish[0])} is related to itself")
+        # A single pair (every preference) is already closed.
+        closed = _transitive_closure(raw) if len(raw) > 1 else raw
+        object.__setattr__(self, "pairs", tuple(sorted(map(tuple, closed.tolist()))))
+        object.__setattr__(self, "beta", float(self.beta))
+
+    @property
+    def support(self) -> tuple[int, ...]:
+        """Sorted indices of the fragments this order relates."""
+        return tuple(sorted({i for pair in self.pairs for i in pair}))
+
+    def below_mask(self) -> np.ndarray:
+        """``[s, s]`` boolean over `support`: ``mask[i, k]`` is True when ``k < i``."""
+        support = self.support
+        position = {index: p for p, index in enumerate(support)}
+        mask = np.zeros((len(support), len(support)), dtype=bool)
+        for low, high in self.pairs:
+            mask[position[high], position[low]] = True
+        return mask
+
+
+def preference_orders(pairs: Sequence[tuple[int, int]], *, beta: float = 1.0) -> list[PartialOrder]:
+    """One order ``{worse < better}`` per preference, given as ``(worse, better)`` indices."""
+    return [PartialOrder(pairs=((worse, better),), beta=beta) for worse, better in pairs]
+
+
+def _ranked_pairs(indices: Sequence[int], ranking: Ranking | None) -> list[tuple[int, int]]:
+    if ranking is None:
+        return []
+    ranking.check_indices(len(indices))
+    return [(indices[low], indices[high]) for low, high in ranking.pairs()]
+
+
+def demonstration_orders(
+    *,
+    positive: Sequence[int],
+    negative: Sequence[int],
+    agent: Sequence[int],
+    positive_ranking: Ranking | None = None,
+    negative_ranking: Ranking | None = None,
+    beta: float = 1.0,
+    split: bool = False,
+) -> list[PartialOrder]:
+    """The demonstration order(s) of Section 3.2 over fragment indices.
+
+    Args:
+        positive, negative, agent: fragment indices of each kind of trajectory.
+        positive_ranking, negative_ranking: tiers over positions in ``positive`` / ``negative``.
+        beta: rationality of the demonstrations.
+        split: the CliffWalking variant: two orders, positive > agent (with the positive
+            ranking) and positive > negative (with the negative ranking), because there an
+            agent trajectory can be as bad as a negative demonstration.
+
+    Returns:
+        One order (every negative < every agent < every positive, plus the rankings,
+        transitively closed), or two when ``split``; orders that relate nothing are dropped.
+    """
+    pos_ranked = _ranked_pairs(positive, positive_ranking)
+    neg_ranked = _ranked_pairs(negative, negative_ranking)
+    if split:
+        over_agent = [(a, p) for a in agent for p in positive] + pos_ranked
+        over_negative = [(n, p) for n in negative for p in positive] + neg_ranked
+        groups = [over_agent, over_negative]
+    else:
+        tiers_below = [(n, a) for n in negative for a in agent]
+        tiers_below += [(a, p) for a in agent for p in positive]
+        # Without agent trajectories the chain negative < agent < positive would break.
+        tiers_below += [(n, p) for n in negative for p in positive]
+        groups = [tiers_below + pos_ranked + neg_ranked]
+    return [PartialOrder(pairs=tuple(pairs), beta=beta) for pairs in groups if pairs]
+
+
+@dataclass(frozen=True)
+class OrderGroup:
+    """Orders of equal support size ``s``, stacked.
+
+    Attributes:
+        index: ``[m, s]`` int64 fragment index of each support slot.
+        below: ``[m, s, s]`` bool, ``below[j, i, k]``: slot k is below slot i in order j.
+        beta: ``[m]`` float64 rationality of each order.
+    """
+
+    index: torch.Tensor
+    below: torch.Tensor
+    beta: torch.Tensor
+
+
+def stack_orders(orders: Sequence[PartialOrder], n_fragments: int) -> list[OrderGroup]:
+    """Group orders by support size into dense masks; indices must be < ``n_fragments``."""
+    by_size: dict[int, list[PartialOrder]] = {}
+    for order in orders:
+        support = order.support
+        if support and support[-1] >= n_fragments:
+            raise ValueError(
+                f"order relates fragment {support[-1]}, but there are only {n_fragments} returns"
+            )
+        if support:
+            by_size.setdefault(len(support), []).append(order)
+    groups = []
+    for same in by_size.values():
+        groups.append(
+            OrderGroup(
+                index=torch.as_tensor(np.array([o.support for o in same]), dtype=torch.int64),
+                below=torch.as_tensor(np.stack([o.below_mask() for o in same])),
+                beta=torch.tensor([o.beta for o in same], dtype=torch.float64),
+            )
+        )
+    return groups
+
+
+def _check_returns(returns: torch.Tensor) -> None:
+    if returns.ndim != 1:
+        raise ValueError(f"returns must be a vector [n], got shape {list(returns.shape)}")
+    if not bool(torch.isfinite(returns).all()):
+        raise ValueError("returns contain NaN or infinite values")
+
+
+def rrpo_fragment_terms(
+    returns: torch.Tensor, orders: Sequence[PartialOrder] | Sequence[OrderGroup]
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per-fragment RRPO terms, summed over orders.
+
+    Args:
+        returns: ``[n]`` fragment returns ``R(tau_i)``; differentiable.
+        orders: partial orders over ``0..n-1``, or their `stack_orders` groups.
+
+    Returns:
+        ``terms [n]``: the NLL contributions of each fragment, and ``counts [n]`` (int64): in
+        how many orders each fragment has something below it (the normalisation of App. B.1.1).
+    """
+    _check_returns(returns)
+    groups = _as_groups(orders, len(returns))
+    # Multiplying keeps the graph, so a loss with no relations still has a (zero) gradient.
+    terms = returns * 0.0
+    counts = torch.zeros(len(returns), dtype=torch.int64)
+    for group in groups:
+        size = group.index.shape[1]
+        scaled = returns[group.index] * group.beta.to(returns.dtype)[:, None]  # [m, s]
+        choice_set = group.below | torch.eye(size, dtype=torch.bool)  # itself and all below
+        scores = scaled[:, None, :].expand(-1, size, -1).masked_fill(~choice_set, -math.inf)
+        has_below = group.below.any(dim=-1)  # [m, s]
+        term = torch.where(has_below, torch.logsumexp(scores, dim=-1) - scaled, 0.0)
+        terms = terms.index_add(0, group.index.flatten(), term.flatten())
+        counts.index_add_(0, group.index.flatten(), has_below.flatten().to(torch.int64))
+    return terms, counts
+
+
+def _as_groups(
+    orders: Sequence[PartialOrder] | Sequence[OrderGroup], n_fragments: int
+) -> list[OrderGroup]:
+    if all(isinstance(o, OrderGroup) for o in orders):
+        return list(orders)  # type: ignore[arg-type]
+    if all(isinstance(o, PartialOrder) for o in orders):
+        return stack_orders(orders, n_fragments)  # type: ignore[arg-type]
+    raise TypeError("orders must all be PartialOrder or all OrderGroup")
+
+
+def rrpo_nll(
+    returns: torch.Tensor, orders: Sequence[PartialOrder] | Sequence[OrderGroup]
+) -> torch.Tensor:
+    """``-log P_RRPO`` (equation main): the scalar sum of `rrpo_fragment_terms`."""
+    terms, _ = rrpo_fragment_terms(returns, orders)
+    return terms.sum()
