@@ -31,12 +31,15 @@ class ProcessSpec:
         argv: the command line.
         restart: restart it when it dies by a signal or with a non-zero exit code.
         env: extra environment variables.
+        ready: polled after start until it returns True (or the process dies), before the next
+            process starts, so that clients start after their server answers.
     """
 
     name: str
     argv: Sequence[str]
     restart: bool = False
     env: dict[str, str] = field(default_factory=dict)
+    ready: Callable[[], bool] | None = None
 
     def __post_init__(self) -> None:
         if not self.name or not self.argv:
@@ -109,6 +112,7 @@ class Supervisor:
         """
         for spec in self.specs:
             self.children[spec.name] = self.start(spec)
+            self._wait_ready(self.children[spec.name])
         stop_signals = (signal.SIGINT, signal.SIGTERM)
         previous = {sig: signal.signal(sig, self._request_stop) for sig in stop_signals}
         try:
@@ -117,6 +121,16 @@ class Supervisor:
             self.stop()
             for sig, handler in previous.items():
                 signal.signal(sig, handler)
+
+    def _wait_ready(self, child: _Child, timeout: float = 120.0) -> None:
+        if child.spec.ready is None:
+            return
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline and child.process.poll() is None:
+            if child.spec.ready():
+                return
+            time.sleep(0.2)
+        self.log("up", f"{child.spec.name} is not ready; starting the rest anyway")
 
     def _request_stop(self, signum: int, _frame: object) -> None:
         self.log("up", f"received {signal.Signals(signum).name}; stopping everything")

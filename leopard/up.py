@@ -1,0 +1,195 @@
+"""``leopard up``: the whole stack in one command.
+
+Migrates the database, creates local tokens once (kept in the data directory, so a second
+``leopard up`` carries on with the same ones), then starts the server, the trainer daemon, the web
+UI and optionally the oracle as separate processes under one supervisor. This is the one module
+that knows every package.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+from typing import Any
+
+import httpx
+
+from leopard.supervisor import ProcessSpec, Supervisor
+
+DEFAULT_ENV = "leopard/CliffWalking-v0"
+TOKEN_FILE = "tokens.json"
+# role on the server for each local token
+LOCAL_TOKENS = {"trainer": "trainer", "labeller": "labeller", "oracle": "labeller"}
+
+
+def register(subparsers: Any) -> None:
+    """Add the ``up`` subcommand."""
+    parser = subparsers.add_parser(
+        "up",
+        help="run the whole stack: server, trainer, web UI (and the oracle with --oracle)",
+        description=(
+            "Migrate the database, create local tokens, start the feedback server, the trainer "
+            "daemon and the web UI (and the synthetic oracle with --oracle); Ctrl-C stops them."
+        ),
+    )
+    parser.add_argument("--env", default=DEFAULT_ENV, help="environment (default: %(default)s)")
+    parser.add_argument(
+        "--data-dir",
+        type=Path,
+        default=Path(os.environ.get("LEOPARD_DATA_DIR", "leopard-data")),
+        help="database, tokens, runs and caches (default: $LEOPARD_DATA_DIR or %(default)s)",
+    )
+    parser.add_argument("--db", help="SQLAlchemy URL (default: SQLite in the data directory)")
+    parser.add_argument("--oracle", action="store_true", help="let the synthetic oracle answer")
+    parser.add_argument("--host", default="127.0.0.1", help="interface for server and UI")
+    parser.add_argument("--port", type=int, default=8000, help="server port")
+    parser.add_argument("--ui-port", type=int, default=8080, help="web UI port")
+    parser.add_argument("--run", help="trainer run name (default: the trainer's)")
+    parser.add_argument(
+        "--exit-when-trained",
+        action="store_true",
+        help="stop everything once the trainer has finished its iterations",
+    )
+    budget = parser.add_argument_group("trainer budget (passed to `leopard trainer`)")
+    budget.add_argument("--seed", type=int)
+    budget.add_argument("--iterations", type=int)
+    budget.add_argument("--rollout-steps", type=int)
+    budget.add_argument("--queries-per-iteration", type=int)
+    budget.add_argument("--min-answers", type=int)
+    parser.set_defaults(handler=run)
+
+
+def database_url(args: argparse.Namespace) -> str:
+    if args.db:
+        return str(args.db)
+    return f"sqlite:///{(args.data_dir / 'leopard.db').resolve()}"
+
+
+def ensure_tokens(data_dir: Path, db_url: str) -> dict[str, str]:
+    """Create the local tokens on first use and keep them (0600) for later runs."""
+    from server.db import Database
+    from server.tokens import create_token
+
+    path = data_dir / TOKEN_FILE
+    tokens: dict[str, str] = json.loads(path.read_text()) if path.exists() else {}
+    missing = [name for name in LOCAL_TOKENS if name not in tokens]
+    if not missing:
+        return tokens
+    database = Database(db_url)
+    try:
+        with database.writer() as session:
+            for name in missing:
+                tokens[name] = create_token(
+                    session=session, name=f"local-{name}", role=LOCAL_TOKENS[name]
+                )
+            session.commit()
+    finally:
+        database.dispose()
+    path.touch(mode=0o600)
+    path.write_text(json.dumps(tokens, indent=2))
+    return tokens
+
+
+def leopard_command(*args: str) -> list[str]:
+    return [sys.executable, "-m", "leopard.cli", *args]
+
+
+def trainer_args(args: argparse.Namespace) -> list[str]:
+    extra: list[str] = ["--run", args.run] if args.run else []
+    for flag in ("seed", "iterations", "rollout_steps", "queries_per_iteration", "min_answers"):
+        value = getattr(args, flag)
+        if value is not None:
+            extra += [f"--{flag.replace('_', '-')}", str(value)]
+    return extra
+
+
+def process_specs(
+    args: argparse.Namespace, db_url: str, tokens: dict[str, str]
+) -> list[ProcessSpec]:
+    server_url = f"http://{args.host}:{args.port}"
+    data_dir = str(args.data_dir)
+    specs = [
+        ProcessSpec(
+            "server",
+            leopard_command(
+                "server", "--db", db_url, "--host", args.host, "--port", str(args.port)
+            ),
+            ready=lambda: server_healthy(server_url),
+        ),
+        ProcessSpec(
+            "trainer",
+            leopard_command(
+                "trainer",
+                "--server",
+                server_url,
+                "--env",
+                args.env,
+                "--data-dir",
+                data_dir,
+                "--no-progress",
+                *trainer_args(args),
+            ),
+            restart=True,
+            env={"LEOPARD_TOKEN": tokens["trainer"]},
+        ),
+        ProcessSpec(
+            "ui",
+            leopard_command(
+                "ui",
+                "--server",
+                server_url,
+                "--host",
+                args.host,
+                "--port",
+                str(args.ui_port),
+                "--cache-dir",
+                str(args.data_dir / "render-cache"),
+            ),
+            restart=True,
+            env={"LEOPARD_TOKEN": tokens["labeller"]},
+        ),
+    ]
+    if args.oracle:
+        specs.append(
+            ProcessSpec(
+                "oracle",
+                leopard_command("oracle", "--server", server_url, "--env", args.env),
+                restart=True,
+                env={"LEOPARD_TOKEN": tokens["oracle"]},
+            )
+        )
+    return specs
+
+
+def server_healthy(url: str) -> bool:
+    try:
+        return httpx.get(f"{url}/api/v1/health", timeout=2.0).status_code == 200
+    except httpx.HTTPError:
+        return False
+
+
+def run(args: argparse.Namespace) -> int:
+    from server.migrate import upgrade
+
+    args.data_dir.mkdir(parents=True, exist_ok=True)
+    db_url = database_url(args)
+    upgrade(db_url)
+    tokens = ensure_tokens(args.data_dir, db_url)
+    specs = process_specs(args, db_url, tokens)
+    pid_dir = args.data_dir / "pids"
+    pid_dir.mkdir(exist_ok=True)
+
+    def record_pid(name: str, pid: int) -> None:
+        (pid_dir / f"{name}.pid").write_text(str(pid))
+
+    supervisor = Supervisor(specs, on_start=record_pid)
+    print(
+        f"leopard up: open http://{args.host}:{args.ui_port} to label "
+        f"(labeller token: {tokens['labeller']}); API at http://{args.host}:{args.port}/docs; "
+        f"Ctrl-C stops everything",
+        flush=True,
+    )
+    return supervisor.run(until_exit_of="trainer" if args.exit_when_trained else None)
