@@ -1,0 +1,119 @@
+"""Capped exponential backoff with jitter around calls to a server that may be away for a while.
+
+The daemon must outlive server restarts: every call it makes goes through `call_with_retry`,
+which waits ``initial * multiplier**attempt`` seconds (capped at ``maximum``), scaled by a random
+factor in ``[1 - jitter, 1]`` so that several trainers do not hammer a recovering server in
+lockstep. Only transient failures are retried; a 4xx from the server is a bug or bad input and
+surfaces at once.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TypeVar
+
+import numpy as np
+
+from server.client import LeopardAPIError, ServerUnavailable
+
+T = TypeVar("T")
+
+logger = logging.getLogger(__name__)
+
+# Gateway errors come from a proxy in front of a restarting server: transient like a refused
+# connection. Other 5xx are server bugs; retrying an idempotent call is still the right response.
+TRANSIENT_STATUS_MIN = 500
+
+
+class StopRequested(Exception):
+    """Raised out of a wait when the daemon was asked to stop (SIGTERM, Ctrl-C)."""
+
+
+@dataclass(frozen=True)
+class RetryPolicy:
+    """How long to keep retrying a call to an unavailable server.
+
+    Attributes:
+        initial: first delay in seconds.
+        maximum: cap on a single delay in seconds.
+        multiplier: growth of the delay per failed attempt.
+        jitter: fraction of the delay that is randomised away (0 = none, 1 = full jitter).
+        give_up_after: total seconds of retrying before the error is raised; None = forever.
+    """
+
+    initial: float = 0.5
+    maximum: float = 30.0
+    multiplier: float = 2.0
+    jitter: float = 0.5
+    give_up_after: float | None = None
+
+    def __post_init__(self) -> None:
+        if not self.initial > 0:
+            raise ValueError(f"retry initial delay must be > 0, got {self.initial}")
+        if self.maximum < self.initial:
+            raise ValueError(f"retry maximum {self.maximum} is below initial {self.initial}")
+        if self.multiplier < 1:
+            raise ValueError(f"retry multiplier must be >= 1, got {self.multiplier}")
+        if not 0 <= self.jitter <= 1:
+            raise ValueError(f"retry jitter must lie in [0, 1], got {self.jitter}")
+        if self.give_up_after is not None and self.give_up_after < 0:
+            raise ValueError(f"retry give_up_after must be >= 0, got {self.give_up_after}")
+
+    def delay(self, attempt: int, rng: np.random.Generator) -> float:
+        """Seconds to wait after failed attempt number ``attempt`` (0-based)."""
+        # min() before the power would overflow for large attempts; log-space keeps it finite.
+        base = min(self.maximum, self.initial * self.multiplier ** min(attempt, 64))
+        return base * (1.0 - self.jitter * float(rng.random()))
+
+
+def is_transient(error: BaseException) -> bool:
+    """Whether a failed call is worth retrying (server away or failing, not a client error)."""
+    if isinstance(error, ServerUnavailable):
+        return True
+    return isinstance(error, LeopardAPIError) and error.status_code >= TRANSIENT_STATUS_MIN
+
+
+def call_with_retry(
+    call: Callable[[], T],
+    *,
+    policy: RetryPolicy,
+    rng: np.random.Generator,
+    stop: threading.Event | None = None,
+    what: str = "server call",
+    clock: Callable[[], float] = time.monotonic,
+) -> T:
+    """Run ``call`` until it succeeds, sleeping with backoff between transient failures.
+
+    Args:
+        call: the request; it must be idempotent (the daemon passes idempotency keys).
+        policy: delays and the overall deadline.
+        rng: source of the jitter.
+        stop: when set during a wait, `StopRequested` is raised instead of retrying.
+        what: short description for the log lines.
+        clock: monotonic clock (seconds), for the overall deadline.
+
+    Raises:
+        StopRequested: ``stop`` was set while waiting.
+        ServerUnavailable | LeopardAPIError: a non-transient error, or the deadline passed.
+    """
+    stop = stop or threading.Event()
+    started = clock()
+    attempt = 0
+    while True:
+        try:
+            return call()
+        except (ServerUnavailable, LeopardAPIError) as error:
+            if not is_transient(error):
+                raise
+            elapsed = clock() - started
+            if policy.give_up_after is not None and elapsed >= policy.give_up_after:
+                raise
+            wait = policy.delay(attempt, rng)
+            logger.warning("%s failed (%s); retrying in %.1fs", what, error, wait)
+            if stop.wait(wait):
+                raise StopRequested(f"stop requested while retrying {what}") from error
+            attempt += 1

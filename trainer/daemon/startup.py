@@ -1,0 +1,154 @@
+"""Starting ``leopard trainer``: every check that can fail, before torch is even imported.
+
+Configuration, env, token and the server's env registration are checked first, so a mistake
+is reported in about a second with one line and exit code 2; only then is the heavy part
+(`trainer.daemon.daemon`: torch, SB3, the loop) loaded.
+"""
+
+from __future__ import annotations
+
+import logging
+import signal
+import sys
+import threading
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+import numpy as np
+
+from server.client import LeopardClient
+from trainer.daemon.config import ConfigError, DaemonConfig, load_config
+from trainer.daemon.preflight import StartupError, check_token, ensure_env
+from trainer.daemon.retry import StopRequested, call_with_retry
+from trainer.daemon.server_source import ServerFeedback
+from trainer.envs import array_spec, env_defaults
+
+EXIT_BAD_START = 2
+
+logger = logging.getLogger("leopard.trainer")
+
+
+@dataclass(frozen=True)
+class DaemonOptions:
+    """The command line of ``leopard trainer``."""
+
+    server: str
+    token: str | None
+    env: str
+    run: str | None = None
+    config_path: Path | None = None
+    data_dir: Path = Path("leopard-data")
+    register: bool = True
+    progress: bool = True
+    overrides: Mapping[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Prepared:
+    """Checked settings and a working connection, ready to build the daemon from.
+
+    Attributes:
+        config: the run's configuration.
+        env: the env id (and its name on the server).
+        run: the run's name.
+        run_dir: ``<data dir>/runs/<run>``, created.
+        client: authenticated with a trainer or admin token.
+        server: the run's retrying server connection.
+        progress: whether to draw a terminal bar.
+    """
+
+    config: DaemonConfig
+    env: str
+    run: str
+    run_dir: Path
+    client: LeopardClient
+    server: ServerFeedback
+    progress: bool
+
+
+def install_signal_handlers(stop: threading.Event) -> None:
+    """First SIGTERM/SIGINT sets ``stop``; a second raises KeyboardInterrupt at once."""
+
+    def handle(signum: int, _frame: FrameType | None) -> None:
+        if stop.is_set():
+            raise KeyboardInterrupt  # second request: leave now, the checkpoint stays valid
+        logger.warning("%s: stopping at the next safe point", signal.Signals(signum).name)
+        # Set from another thread: the main thread may hold the Event's lock right now.
+        threading.Thread(target=stop.set, daemon=True).start()
+
+    signal.signal(signal.SIGTERM, handle)
+    signal.signal(signal.SIGINT, handle)
+
+
+def prepare(options: DaemonOptions, stop: threading.Event) -> Prepared:
+    """Check everything that can be checked before training starts.
+
+    Raises:
+        StartupError | ConfigError: one line saying what to fix.
+        StopRequested: stopped while waiting for the server to come up.
+    """
+    try:
+        defaults = env_defaults(options.env)
+    except ValueError as error:
+        raise StartupError(str(error)) from error
+    config = load_config(
+        options.config_path,
+        defaults={
+            "iterations": defaults.n_iterations,
+            "rollout_steps": defaults.total_rollout_steps,
+            "fragment_length": defaults.fragment_length,
+        },
+        overrides=options.overrides,
+    )
+    if config.fragment_length > defaults.horizon:
+        raise StartupError(
+            f"fragment_length {config.fragment_length} exceeds the horizon {defaults.horizon}"
+        )
+    if not options.token:
+        raise StartupError("no token: pass --token or set LEOPARD_TOKEN")
+    run = options.run or f"{options.env.split('/')[-1]}-s{config.seed}"
+    client = LeopardClient(options.server, options.token)
+    # Jitter has its own Generator: retries must not shift what the loop samples.
+    jitter = np.random.default_rng([config.seed, 1])
+
+    def retry(what: str, request: Any) -> Any:
+        return call_with_retry(request, policy=config.retry, rng=jitter, stop=stop, what=what)
+
+    check_token(client, retry)
+    ensure_env(
+        client,
+        retry,
+        env=options.env,
+        spec=array_spec(options.env),
+        fragment_length=defaults.fragment_length,
+        register=options.register,
+    )
+    server = ServerFeedback(
+        client, env=options.env, run=run, retry=config.retry, rng=jitter, stop=stop
+    )
+    run_dir = options.data_dir / "runs" / run
+    run_dir.mkdir(parents=True, exist_ok=True)
+    return Prepared(config, options.env, run, run_dir, client, server, options.progress)
+
+
+def main(options: DaemonOptions) -> int:
+    """``leopard trainer``: check, then run until done or stopped; returns the exit code."""
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
+    logging.getLogger("httpx").setLevel(logging.WARNING)  # one line per request drowns the log
+    stop = threading.Event()
+    install_signal_handlers(stop)
+    try:
+        ready = prepare(options, stop)
+    except (StartupError, ConfigError) as error:
+        print(f"leopard trainer: error: {error}", file=sys.stderr)
+        return EXIT_BAD_START
+    except StopRequested:
+        return 0
+    except KeyboardInterrupt:
+        return 130
+    from trainer.daemon.daemon import run_daemon  # torch and SB3: only once the checks passed
+
+    return run_daemon(ready, stop)
