@@ -1,0 +1,201 @@
+"""Leased queries, ready to show: the next pairs are rendered and composed before they are due.
+
+The server holds at most one lease per labeller (leasing again renews the held query), so the
+next query is known only once the current one is answered. To have it ready anyway, a background
+thread looks ahead at the queries created after the one on screen (`get_query` of the following
+ids: the server hands queries out by priority, then oldest first, so with equal priorities the
+next lease is the next id) and renders and composes them into clips kept in memory, their
+fragments cached on disk. When a lease matches a prepared pair, it shows at once; otherwise it is
+prepared on the spot.
+"""
+
+from __future__ import annotations
+
+import threading
+from concurrent.futures import Future
+from dataclasses import dataclass
+
+from server.client import LeopardAPIError, LeopardClient
+from server.schemas import EnvPublic, FragmentRef, QueryLease
+from webui.frames import clip_size, decode_clip, encode_clip, side_by_side
+from webui.playback import playback_fps
+from webui.render_ahead import ClipRenderer
+from webui.render_cache import ClipKey
+from webui.session import Session
+
+POLL_SECONDS = 2.0
+
+
+@dataclass(frozen=True)
+class PreparedPair:
+    """A query's two fragments as one clip, ready to show.
+
+    Attributes:
+        query_id: the query.
+        fragments: its (left, right) fragments.
+        frames: JPEG frames of both side by side, ``max(len_a, len_b) + 1`` of them.
+        fps: playback frames per second at speed 1.
+        clip_width: pixel width of one of the two clips in the frames.
+    """
+
+    query_id: int
+    fragments: tuple[FragmentRef, FragmentRef]
+    frames: tuple[bytes, ...]
+    fps: float
+    clip_width: int
+
+
+class PairFeed:
+    """Leases queries for one labeller and keeps the likely next ones prepared.
+
+    Args:
+        session: the browser's session (API client, error line, listeners).
+        renderer: the process-wide clip renderer.
+        ahead: how many following queries to prepare (0: none, each pair renders when leased).
+        clip_height: pixel height the clips are rendered at.
+        quality: JPEG quality of the composed frames.
+    """
+
+    def __init__(
+        self,
+        session: Session,
+        renderer: ClipRenderer,
+        *,
+        ahead: int = 3,
+        clip_height: int = 240,
+        quality: int = 80,
+    ) -> None:
+        if ahead < 0:
+            raise ValueError(f"ahead must be >= 0, got {ahead}")
+        self.session = session
+        self.renderer = renderer
+        self.ahead = ahead
+        self.clip_height = clip_height
+        self.quality = quality
+        self.empty = False  # the server had nothing to lease at the last try
+        self._prepared: dict[int, PreparedPair] = {}
+        self._last_id = 0
+        self._envs: dict[str, EnvPublic] = {}
+        self._lock = threading.Lock()
+        self._wake = threading.Event()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="leopard-feed", daemon=True)
+
+    @property
+    def ready(self) -> int:
+        """How many following queries are prepared."""
+        with self._lock:
+            return sum(query_id > self._last_id for query_id in self._prepared)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._wake.set()
+
+    def take(self, lease: QueryLease | None = None) -> PreparedPair | None:
+        """Lease the next query and return it ready to show; None when there is nothing to label.
+
+        Args:
+            lease: a lease already obtained (the answer's ``next``); None leases one now.
+
+        Raises:
+            LeopardAPIError, ServerUnavailable: from the server.
+        """
+        api = self._api()
+        lease = lease or api.lease_query()
+        if lease is None:
+            self.empty = True
+            return None
+        self.empty = False
+        fragments = (lease.fragment_a, lease.fragment_b)
+        with self._lock:
+            pair = self._prepared.pop(lease.query_id, None)
+            self._last_id = max(self._last_id, lease.query_id)
+            for stale in [q for q in self._prepared if q <= self._last_id]:
+                del self._prepared[stale]
+        if pair is None or pair.fragments != fragments:
+            pair = self._prepare(api, lease.query_id, lease.env, fragments)
+        self._wake.set()  # look ahead from here
+        return pair
+
+    def _api(self) -> LeopardClient:
+        api = self.session.api
+        if api is None:
+            raise RuntimeError("the session is not signed in")
+        return api
+
+    def _run(self) -> None:
+        # Woken by each lease, and every few seconds anyway: queries the trainer creates later
+        # get prepared too, and a view with nothing on screen gets to lease again.
+        while not self._stop.is_set():
+            self._wake.wait(POLL_SECONDS)
+            self._wake.clear()
+            if self._stop.is_set():
+                return
+            self._look_ahead()
+            self.session.notify()
+
+    def _look_ahead(self) -> None:
+        try:
+            api = self._api()
+            with self._lock:
+                wanted = [self._last_id + k for k in range(1, self.ahead + 1)]
+                wanted = [q for q in wanted if q not in self._prepared]
+            for query_id in wanted:
+                try:
+                    query = api.get_query(query_id)
+                except LeopardAPIError as error:
+                    if error.status_code == 404:
+                        return  # not created yet
+                    raise
+                if query.answers_count >= query.answers_wanted:
+                    continue
+                fragments = (query.fragment_a, query.fragment_b)
+                pair = self._prepare(api, query.id, query.env, fragments)
+                with self._lock:
+                    if query.id > self._last_id:
+                        self._prepared[query.id] = pair
+        except Exception as error:  # looking ahead is an optimisation; say so and carry on
+            self.session.report(error)
+
+    def _env(self, api: LeopardClient, name: str) -> EnvPublic:
+        if name not in self._envs:
+            self._envs[name] = api.get_env(name)
+        return self._envs[name]
+
+    def _clip(
+        self, api: LeopardClient, env: EnvPublic, fragment: FragmentRef
+    ) -> Future[list[bytes]]:
+        width, height = clip_size(env.gym_id, height=self.clip_height)
+        key = ClipKey(
+            env=env.name,
+            source="trajectory",
+            item_id=str(fragment.trajectory_id),
+            start=fragment.start,
+            length=fragment.length,
+            width=width,
+            height=height,
+        )
+        return self.renderer.submit(
+            key, env.gym_id, lambda: api.get_trajectory_arrays(fragment.trajectory_id)
+        )
+
+    def _prepare(
+        self,
+        api: LeopardClient,
+        query_id: int,
+        env_name: str,
+        fragments: tuple[FragmentRef, FragmentRef],
+    ) -> PreparedPair:
+        env = self._env(api, env_name)
+        left, right = (self._clip(api, env, fragment) for fragment in fragments)
+        composed = side_by_side(decode_clip(left.result()), decode_clip(right.result()))
+        return PreparedPair(
+            query_id=query_id,
+            fragments=fragments,
+            frames=tuple(encode_clip(composed, quality=self.quality)),
+            fps=playback_fps(env.gym_id),
+            clip_width=clip_size(env.gym_id, height=self.clip_height)[0],
+        )

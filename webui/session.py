@@ -1,0 +1,130 @@
+"""One browser's state: its token, its API client, and the error line at the top of its page.
+
+A token is asked for once and kept in the browser's localStorage, so a reload or a later visit
+signs in by itself. Failures show as one plain sentence; a background thread keeps retrying, and
+the line disappears when the cause goes away.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable
+
+import viser
+
+from server.client import LeopardClient
+from webui.errors import TokenMissing, describe, is_auth_error
+
+TOKEN_KEY = "leopard_token"
+RETRY_SECONDS = 2.0
+
+
+class Session:
+    """Signs one browser in and reports problems to it.
+
+    Args:
+        client: the browser.
+        server_url: the feedback server.
+        default_token: the token from the command line, used when the browser has none.
+        on_signed_in: called (once) with the session when the first sign-in succeeds.
+    """
+
+    def __init__(
+        self,
+        client: viser.ClientHandle,
+        *,
+        server_url: str,
+        default_token: str | None,
+        on_signed_in: Callable[[Session], None],
+    ) -> None:
+        self.client = client
+        self.server_url = server_url
+        self.api: LeopardClient | None = None
+        self.labeller = ""
+        self.listeners: list[Callable[[], None]] = []
+        self._default_token = default_token
+        self._on_signed_in = on_signed_in
+        self._closed = threading.Event()
+        self._wake = threading.Event()
+        self._sign_in_lock = threading.Lock()
+        gui = client.gui
+        self.gui_error = gui.add_markdown("", visible=False, order=-100)
+        self.gui_token = gui.add_text("Token", initial_value="", visible=False, order=-99)
+        self.gui_sign_in = gui.add_button("Sign in", visible=False, order=-98)
+        self.gui_sign_in.on_click(self._on_sign_in)
+
+    def _on_sign_in(self, _event: object) -> None:
+        self._try_token(self.gui_token.value.strip())
+
+    def start(self) -> None:
+        """Sign in from the remembered or default token, retrying in the background."""
+        threading.Thread(target=self._sign_in_loop, name="leopard-sign-in", daemon=True).start()
+
+    def close(self) -> None:
+        self._closed.set()
+        self._wake.set()
+        if self.api is not None:
+            self.api.close()
+
+    def report(self, error: BaseException) -> None:
+        """Show ``error`` as one plain sentence (and the token form when the token is at fault)."""
+        self.gui_error.content = describe(error, server_url=self.server_url)
+        self.gui_error.visible = True
+        asks_token = is_auth_error(error)
+        self.gui_token.visible = asks_token
+        self.gui_sign_in.visible = asks_token
+
+    def clear_error(self) -> None:
+        if self.gui_error.visible:
+            self.gui_error.visible = False
+            self.gui_token.visible = False
+            self.gui_sign_in.visible = False
+
+    def notify(self) -> None:
+        """Tell the views that something they show changed."""
+        for listener in self.listeners:
+            listener()
+
+    def _remembered_token(self) -> str | None:
+        try:
+            return self.client.local_storage.get_item(TOKEN_KEY, timeout=5.0)
+        except (RuntimeError, TimeoutError):
+            return None
+
+    def _sign_in_loop(self) -> None:
+        token = self._remembered_token() or self._default_token
+        while not self._closed.is_set() and self.api is None:
+            if token is None:
+                self.report(TokenMissing())
+                return  # the Sign in button takes it from here
+            if self._try_token(token):
+                return
+            if self.gui_token.visible:
+                return  # the token was rejected: wait for the person to type another
+            self._wake.wait(RETRY_SECONDS)
+
+    def _try_token(self, token: str) -> bool:
+        with self._sign_in_lock:  # the retry thread and the Sign in button may race
+            return self._sign_in(token)
+
+    def _sign_in(self, token: str) -> bool:
+        """Check ``token`` with the server; on success it replaces any earlier one."""
+        if not token:
+            self.report(TokenMissing())
+            return False
+        api = LeopardClient(self.server_url, token)
+        try:
+            me = api.whoami()
+        except Exception as error:
+            api.close()
+            self.report(error)
+            return False
+        self.client.local_storage.set_item(TOKEN_KEY, token)
+        self.labeller = me.name
+        first, earlier, self.api = self.api is None, self.api, api
+        if earlier is not None:
+            earlier.close()  # a revoked token was replaced from the form
+        self.clear_error()
+        if first:
+            self._on_signed_in(self)
+        return True
