@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Two verbs for a fresh Debian machine with Python 3.11; each sets up what it needs on first use
 # (Debian packages, .venv, the CPU torch build first, the project) and skips that when done.
-#   ./dev.sh up     run the LEOPARD stack on its embedded defaults (extra arguments go to it)
+#   ./dev.sh up     run the whole LEOPARD stack (`leopard up`; extra arguments go to it)
 #   ./dev.sh test   lint, type-check, validate docker-compose.yml and run the whole test suite
 set -euo pipefail
 cd "$(dirname "$0")"
@@ -55,7 +55,7 @@ cmd_up() {
   ensure_debian_packages "${RUN_PACKAGES[@]}"
   ensure_venv
   export MUJOCO_GL="${MUJOCO_GL:-egl}"
-  exec "$VENV/bin/leopard" "$@"
+  exec "$VENV/bin/leopard" up "$@"
 }
 
 cmd_test() {

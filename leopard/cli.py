@@ -14,7 +14,14 @@ from collections.abc import Sequence
 from leopard import __version__
 
 # Modules that define `register(subparsers)`; a package adds its module here when it gains commands.
-COMMAND_MODULES: tuple[str, ...] = ()
+COMMAND_MODULES: tuple[str, ...] = (
+    "webui.cli",
+    "server.cli",
+    "trainer.bench.cli",
+    "leopard.up",
+    "trainer.daemon.cli",
+    "trainer.cli",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:

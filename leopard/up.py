@@ -44,6 +44,11 @@ def register(subparsers: Any) -> None:
     )
     parser.add_argument("--db", help="SQLAlchemy URL (default: SQLite in the data directory)")
     parser.add_argument("--oracle", action="store_true", help="let the synthetic oracle answer")
+    parser.add_argument(
+        "--oracle-demos",
+        type=Path,
+        help="demonstrations (from `leopard demos make`) the oracle uploads and ranks",
+    )
     parser.add_argument("--host", default="127.0.0.1", help="interface for server and UI")
     parser.add_argument("--port", type=int, default=8000, help="server port")
     parser.add_argument("--ui-port", type=int, default=8080, help="web UI port")
@@ -106,6 +111,11 @@ def trainer_args(args: argparse.Namespace) -> list[str]:
     return extra
 
 
+def oracle_args(args: argparse.Namespace) -> list[str]:
+    extra = ["--demos", str(args.oracle_demos)] if args.oracle_demos else []
+    return extra + (["--seed", str(args.seed)] if args.seed is not None else [])
+
+
 def process_specs(
     args: argparse.Namespace, db_url: str, tokens: dict[str, str]
 ) -> list[ProcessSpec]:
@@ -134,6 +144,7 @@ def process_specs(
             ),
             restart=True,
             env={"LEOPARD_TOKEN": tokens["trainer"]},
+            ready=lambda: env_registered(server_url, tokens["trainer"], args.env),
         ),
         ProcessSpec(
             "ui",
@@ -156,12 +167,32 @@ def process_specs(
         specs.append(
             ProcessSpec(
                 "oracle",
-                leopard_command("oracle", "--server", server_url, "--env", args.env),
+                leopard_command(
+                    "oracle",
+                    "--server",
+                    server_url,
+                    "--env",
+                    args.env,
+                    "--token",
+                    tokens["oracle"],
+                    *oracle_args(args),
+                ),
                 restart=True,
-                env={"LEOPARD_TOKEN": tokens["oracle"]},
             )
         )
     return specs
+
+
+def env_registered(url: str, token: str, env: str) -> bool:
+    """The trainer registers the env; the oracle and the UI need it, so they start after."""
+    from server.client import LeopardAPIError, LeopardClient, ServerUnavailable
+
+    try:
+        with LeopardClient(url, token, timeout=2.0) as client:
+            client.get_env(env)
+        return True
+    except (LeopardAPIError, ServerUnavailable):
+        return False
 
 
 def server_healthy(url: str) -> bool:
