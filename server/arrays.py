@@ -18,12 +18,15 @@ from __future__ import annotations
 import io
 import zipfile
 from collections.abc import Mapping
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import numpy as np
 from pydantic import BaseModel, Field
 
 RENDER_PREFIX = "render_"
+# Bounds that keep every size a sane database integer (and refuse absurd specs up front).
+MAX_HORIZON = 10_000_000
+Dimension = Annotated[int, Field(ge=0, le=2**31 - 1)]
 
 
 class ArrayFormatError(ValueError):
@@ -34,8 +37,12 @@ class SpaceSpec(BaseModel):
     """A gymnasium Box or Discrete space, as plain data."""
 
     kind: Literal["box", "discrete"]
-    shape: list[int] = Field(default_factory=list, description="Box shape; [] for Discrete")
-    n: int | None = Field(default=None, ge=1, description="number of actions/states (Discrete)")
+    shape: list[Dimension] = Field(
+        default_factory=list, max_length=16, description="Box shape; [] for Discrete"
+    )
+    n: int | None = Field(
+        default=None, ge=1, le=2**31 - 1, description="number of actions/states (Discrete)"
+    )
     low: float | None = Field(default=None, description="lowest finite bound of a Box, if any")
     high: float | None = Field(default=None, description="highest finite bound of a Box, if any")
 
@@ -43,7 +50,7 @@ class SpaceSpec(BaseModel):
 class RenderArraySpec(BaseModel):
     """One ``render_<name>`` array: its trailing shape and whether it has a row per state."""
 
-    shape: list[int] = Field(default_factory=list)
+    shape: list[Dimension] = Field(default_factory=list, max_length=16)
     per_step: bool = True
     dtype: Literal["float", "int"] = "float"
 
@@ -53,7 +60,7 @@ class EnvArraySpec(BaseModel):
 
     observation_space: SpaceSpec
     action_space: SpaceSpec
-    horizon: int = Field(ge=1)
+    horizon: int = Field(ge=1, le=MAX_HORIZON)
     render_arrays: dict[str, RenderArraySpec] = Field(default_factory=dict)
 
 

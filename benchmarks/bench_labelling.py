@@ -1,0 +1,240 @@
+"""Label round trip (lease + answer) against a real server process on a SQLite file.
+
+The load generator runs in a second process (``multiprocessing``, spawn) with one keep-alive
+``http.client`` connection per simulated labeller, so the client adds as little as possible.
+
+- saturated: 8 closed-loop labellers for ``--seconds``; answers/s divided by the requests/s
+  of ``GET /api/v1/health`` (a trivial route of the same server) measured by the same load
+  generator in the same run, right before.
+- realistic: open loop, 50 labellers each answering every 2 s (25 answers/s) for
+  ``--open-seconds``; latency percentiles of each lease+answer round trip, and errors.
+
+Usage: ``python benchmarks/bench_labelling.py [--seconds 10] [--open-seconds 60]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import http.client
+import json
+import multiprocessing
+import statistics
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from sqlalchemy import insert
+
+from server.db import Database
+from server.models import Env, Fragment, Query
+from tests.server.helpers import SPEC, trajectory
+from tests.support.server_process import running_server, temporary_database
+
+ENV = "bench/Toy-v0"
+
+
+class Connection:
+    """One labeller's keep-alive HTTP connection."""
+
+    def __init__(self, port: int, token: str) -> None:
+        self.http = http.client.HTTPConnection("127.0.0.1", port, timeout=30)
+        self.headers = {"Authorization": f"Bearer {token}", "Content-Type": "application/json"}
+        self.next_query: int | None = None
+
+    def call(self, method: str, path: str, body: dict[str, Any] | None = None) -> tuple[int, bytes]:
+        payload = None if body is None else json.dumps(body)
+        self.http.request(method, "/api/v1" + path, body=payload, headers=self.headers)
+        response = self.http.getresponse()
+        return response.status, response.read()
+
+    def label(self) -> bool:
+        """Lease and answer one query; False when nothing was left to lease."""
+        status, content = self.call("POST", "/queries/lease", {"env": ENV})
+        if status == 204:
+            return False
+        if status != 200:
+            raise RuntimeError(f"lease: {status} {content!r}")
+        query_id = json.loads(content)["query_id"]
+        status, content = self.call(
+            "POST", f"/queries/{query_id}/answer", {"choice": "a", "seconds": 1.0}
+        )
+        if status != 201:
+            raise RuntimeError(f"answer: {status} {content!r}")
+        return True
+
+    def label_and_lease_next(self) -> None:
+        """Answer the query the previous answer leased (``lease_next``): one call per answer."""
+        if self.next_query is None:
+            status, content = self.call("POST", "/queries/lease", {"env": ENV})
+            if status != 200:
+                raise RuntimeError(f"lease: {status} {content!r}")
+            self.next_query = json.loads(content)["query_id"]
+        body = {"choice": "a", "seconds": 1.0, "lease_next": True}
+        status, content = self.call("POST", f"/queries/{self.next_query}/answer", body)
+        if status != 201:
+            raise RuntimeError(f"answer: {status} {content!r}")
+        upcoming = json.loads(content)["next"]
+        self.next_query = None if upcoming is None else upcoming["query_id"]
+
+
+def _closed_loop(port: int, tokens: list[str], seconds: float, work: str) -> int:
+    counts = [0] * len(tokens)
+    stop = time.perf_counter() + seconds
+
+    def worker(index: int) -> None:
+        connection = Connection(port, tokens[index])
+        while time.perf_counter() < stop:
+            if work == "ping":
+                status, _ = connection.call("GET", "/health")
+                assert status == 200
+            elif work == "label-next":
+                connection.label_and_lease_next()
+            elif not connection.label():
+                raise RuntimeError("the query pool ran dry; create more queries")
+            counts[index] += 1
+
+    threads = [threading.Thread(target=worker, args=(i,)) for i in range(len(tokens))]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    return sum(counts)
+
+
+def _open_loop(port: int, tokens: list[str], seconds: float, period: float) -> dict[str, Any]:
+    latencies: list[float] = []
+    errors: list[str] = []
+    start = time.perf_counter() + 0.5
+    lock = threading.Lock()
+
+    def worker(index: int) -> None:
+        connection = Connection(port, tokens[index])
+        due = start + index * period / len(tokens)
+        while due < start + seconds:
+            time.sleep(max(0.0, due - time.perf_counter()))
+            began = time.perf_counter()
+            try:
+                connection.label()
+            except Exception as error:  # every failure is reported, none hidden
+                with lock:
+                    errors.append(repr(error))
+            with lock:
+                latencies.append(time.perf_counter() - began)
+            due += period
+
+    threads = [threading.Thread(target=worker, args=(i,)) for i in range(len(tokens))]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    return {"latencies": latencies, "errors": errors}
+
+
+def load_generator(port: int, tokens: list[str], args: dict[str, Any], out: Any) -> None:
+    """Runs in the second process: pings and saturated labelling, then the open loop.
+
+    Ping and label phases alternate in one-second slices so that whatever else the machine is
+    doing weighs on both sides of the ratio alike.
+    """
+    closed = tokens[:8]
+    _closed_loop(port, closed, 0.5, "ping")  # warm-up: connections, token cache
+    _closed_loop(port, closed, 0.5, "label")
+    counts = dict.fromkeys(["ping", "label", "label-next"], 0)
+    for _ in range(int(args["seconds"])):
+        for work in counts:
+            counts[work] += _closed_loop(port, closed, 1.0, work)
+    result: dict[str, Any] = {"counts": counts}
+    if args["open_seconds"] > 0:
+        result |= _open_loop(port, tokens[8:], args["open_seconds"], period=2.0)
+    out.put(result)
+
+
+def _seed_queries(db_url: str, trajectory_id: int, count: int) -> None:
+    """Insert ``count`` open queries straight into the table (setup, not measured)."""
+    database = Database(db_url)
+    with database.writer() as session:
+        env_id = session.query(Env.id).filter(Env.name == ENV).scalar()
+        fragments = [Fragment(trajectory_id=trajectory_id, start=s, length=8) for s in range(2)]
+        session.add_all(fragments)
+        session.flush()
+        rows = [
+            {
+                "env_id": env_id,
+                "fragment_a_id": fragments[0].id,
+                "fragment_b_id": fragments[1].id,
+                "priority": float(i % 10),
+                "answers_wanted": 1,
+                "answers_count": 0,
+                "is_open": True,
+            }
+            for i in range(count)
+        ]
+        session.execute(insert(Query), rows)
+        session.commit()
+    database.dispose()
+
+
+def percentile(values: list[float], q: float) -> float:
+    ordered = sorted(values)
+    return ordered[min(len(ordered) - 1, round(q * (len(ordered) - 1)))]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=int, default=10, help="seconds of pings and of labels")
+    parser.add_argument(
+        "--open-seconds", type=float, default=60.0, help="open-loop phase (0: skip)"
+    )
+    parser.add_argument("--queries", type=int, default=20_000, help="queries seeded in the pool")
+    args = parser.parse_args()
+    with (
+        tempfile.TemporaryDirectory() as directory,
+        temporary_database(Path(directory)) as url,
+        running_server(url) as server,
+    ):
+        trainer = server.client("trainer")
+        trainer.create_env(ENV, SPEC, fragment_length=8)
+        stored = trainer.upload_trajectory(ENV, trajectory(20))
+        _seed_queries(url, stored.id, args.queries)
+        tokens = [server.token("labeller") for _ in range(8 + 50)]
+        context = multiprocessing.get_context("spawn")
+        out = context.Queue()
+        process = context.Process(
+            target=load_generator,
+            args=(
+                server.port,
+                tokens,
+                {"seconds": args.seconds, "open_seconds": args.open_seconds},
+                out,
+            ),
+        )
+        process.start()
+        result = out.get()
+        process.join()
+    rates = {work: count / args.seconds for work, count in result["counts"].items()}
+    pings, answers, chained = rates["ping"], rates["label"], rates["label-next"]
+    print(f"saturated, 8 closed-loop labellers, {args.seconds} s of each, interleaved:")
+    print(f"  GET /health: {pings:.0f} requests/s")
+    print(f"  lease + answer (2 calls): {answers:.0f} answers/s, ratio {answers / pings:.3f}")
+    print(
+        f"  answer with lease_next (1 call per answer): {chained:.0f} answers/s, "
+        f"ratio {chained / pings:.3f} (goal >= 0.35)"
+    )
+    if args.open_seconds > 0:
+        latencies = [1000 * v for v in result["latencies"]]
+        print(
+            f"open loop 25 answers/s for {args.open_seconds:.0f} s: {len(latencies)} round trips, "
+            f"p50 {statistics.median(latencies):.1f} ms, p99 {percentile(latencies, 0.99):.1f} ms, "
+            f"max {max(latencies):.1f} ms, errors {len(result['errors'])} (goal p99 <= 25 ms)"
+        )
+        for error in result["errors"][:5]:
+            print("  error:", error)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,48 @@
+"""Server settings, read from ``LEOPARD_*`` environment variables (pydantic-settings)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from pydantic import Field, field_validator
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+class Settings(BaseSettings):
+    """Everything the feedback server can be configured with.
+
+    Each field can be set as ``LEOPARD_<FIELD>`` in the environment, e.g. ``LEOPARD_DATA_DIR``.
+    """
+
+    model_config = SettingsConfigDict(env_prefix="LEOPARD_", frozen=True, extra="ignore")
+
+    data_dir: Path = Field(default=Path("./data"), description="holds the default SQLite file")
+    database_url: str | None = Field(
+        default=None, description="any SQLAlchemy URL; default: a SQLite file in data_dir"
+    )
+    lease_seconds: float = Field(default=300.0, gt=0, description="how long a lease is held")
+    max_lease_seconds: float = Field(default=3600.0, gt=0, description="longest lease asked for")
+    answers_per_query: int = Field(default=1, ge=1, description="answers a query wants")
+    max_upload_bytes: int = Field(default=64 * 1024 * 1024, ge=1024, description="npz size cap")
+    max_feedback_page: int = Field(default=1000, ge=1, description="largest feedback page")
+    sqlite_busy_timeout_ms: int = Field(default=10_000, ge=0)
+    sqlite_checkpoint_seconds: float = Field(
+        default=1.0, ge=0, description="background WAL checkpoint interval; 0: SQLite's own"
+    )
+    auth_cache_seconds: float = Field(
+        default=30.0, ge=0, description="how long a verified token is trusted without a lookup"
+    )
+
+    @field_validator("database_url")
+    @classmethod
+    def _non_empty(cls, value: str | None) -> str | None:
+        if value is not None and not value.strip():
+            raise ValueError("database_url must not be empty")
+        return value
+
+    @property
+    def db_url(self) -> str:
+        """The database URL in use: the configured one or ``sqlite:///<data_dir>/leopard.db``."""
+        if self.database_url:
+            return self.database_url
+        return f"sqlite:///{(self.data_dir / 'leopard.db').resolve()}"

@@ -1,0 +1,1 @@
+"""One router module per resource of the ``/api/v1`` API."""

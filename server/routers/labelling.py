@@ -1,0 +1,94 @@
+"""Leasing and answering queries: the two calls labellers make all day.
+
+They are the server's hot path, so they skip what costs FastAPI more than the database work
+(per call ~0.2 ms of dependency solving, body decoding and response-model passes): the body is
+parsed by pydantic straight from the raw bytes, app state is read directly, and the reply is
+serialised once. The OpenAPI document still describes both bodies and replies.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any, TypeVar
+
+from fastapi import APIRouter, Request, Response
+from fastapi.exceptions import RequestValidationError
+from pydantic import BaseModel, ValidationError
+
+from server import leases
+from server.deps import IdPath, Labelling, errors
+from server.errors import Unprocessable
+from server.schemas import AnswerCreate, AnswerPublic, LeaseRequest, QueryLease
+
+router = APIRouter(tags=["labelling"])
+JSON = "application/json"
+ModelT = TypeVar("ModelT", bound=BaseModel)
+
+
+def _body_schema(model: type[BaseModel]) -> dict[str, Any]:
+    schema = {"schema": model.model_json_schema()}
+    return {"requestBody": {"required": True, "content": {JSON: schema}}}
+
+
+async def _parse(request: Request, model: type[ModelT]) -> ModelT:
+    try:
+        return model.model_validate_json(await request.body())
+    except ValidationError as error:
+        details = error.errors(include_url=False)
+        raise RequestValidationError([{**e, "loc": ("body", *e["loc"])} for e in details]) from None
+
+
+def _json(model: BaseModel, status_code: int = 200) -> Response:
+    return Response(model.model_dump_json(), status_code=status_code, media_type=JSON)
+
+
+@router.post(
+    "/queries/lease",
+    response_model=QueryLease,
+    responses=errors(403, 404) | {204: {"description": "nothing to label right now"}},
+    openapi_extra=_body_schema(LeaseRequest),
+)
+async def lease_query(request: Request, caller: Labelling) -> Response:
+    """Lease the highest-priority query you have not answered (or renew the one you hold)."""
+    body = await _parse(request, LeaseRequest)
+    settings = request.app.state.settings
+    seconds = body.seconds if body.seconds is not None else settings.lease_seconds
+    if seconds > settings.max_lease_seconds:
+        raise Unprocessable(f"seconds: at most {settings.max_lease_seconds} may be asked for")
+    with request.app.state.hot.transaction() as cursor:
+        lease = leases.lease_query(
+            cursor=cursor,
+            labeller_id=caller.id,
+            env_name=body.env,
+            seconds=seconds,
+            now=time.time(),
+        )
+    return Response(status_code=204) if lease is None else _json(lease)
+
+
+@router.post(
+    "/queries/{query_id}/answer",
+    response_model=AnswerPublic,
+    status_code=201,
+    responses=errors(403, 404, 409),
+    openapi_extra=_body_schema(AnswerCreate),
+)
+async def answer_query(query_id: IdPath, request: Request, caller: Labelling) -> Response:
+    """Answer a query you hold a live lease on; a second answer or a lost lease is a 409.
+
+    With ``lease_next`` the reply's ``next`` is your next lease in the same env (or null).
+    """
+    body = await _parse(request, AnswerCreate)
+    lease_seconds = request.app.state.settings.lease_seconds if body.lease_next else None
+    with request.app.state.hot.transaction() as cursor:
+        answer = leases.answer_query(
+            cursor=cursor,
+            labeller_id=caller.id,
+            labeller_name=caller.name,
+            query_id=query_id,
+            choice=body.choice,
+            seconds=body.seconds,
+            now=time.time(),
+            lease_next_seconds=lease_seconds,
+        )
+    return _json(answer, status_code=201)

@@ -1,0 +1,77 @@
+"""Migrations, the refusal to serve an unmigrated or newer database, and the CLI commands."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from sqlalchemy import text
+
+from server.client import LeopardClient
+from server.db import Database
+from server.migrate import SchemaError, current_revision, head_revision, require_current_schema
+from server.models import Base
+from tests.support.server_process import ServerProcess, free_port, temporary_database
+
+
+def leopard(*args: str) -> subprocess.CompletedProcess[str]:
+    command = [sys.executable, "-m", "leopard.cli", *args]
+    return subprocess.run(command, capture_output=True, text=True, check=False, timeout=120)
+
+
+def test_upgrade_creates_every_model_table(database_url: str) -> None:
+    database = Database(database_url)
+    with database.engine.connect() as connection:
+        assert current_revision(database.engine) == head_revision()
+        for table in Base.metadata.tables:
+            assert connection.execute(text(f"SELECT count(*) FROM {table}")).scalar() == 0
+    database.dispose()
+
+
+def test_server_refuses_an_unmigrated_database_naming_the_command(tmp_path: Path) -> None:
+    url = f"sqlite:///{tmp_path / 'fresh.db'}"
+    result = leopard("server", "--db", url, "--port", str(free_port()))
+    assert result.returncode == 2
+    assert "not migrated" in result.stderr and "leopard db upgrade" in result.stderr
+
+
+def test_server_refuses_a_newer_database(tmp_path: Path) -> None:
+    with temporary_database(tmp_path) as url:
+        database = Database(url)
+        with database.writer() as session:
+            session.execute(text("UPDATE alembic_version SET version_num = 'f00d'"))
+            session.commit()
+        with pytest.raises(SchemaError, match="newer than this leopard"):
+            require_current_schema(database.engine)
+        database.dispose()
+
+
+def test_cli_upgrade_token_and_serve(tmp_path: Path) -> None:
+    url = f"sqlite:///{tmp_path / 'cli.db'}"
+    upgraded = leopard("db", "upgrade", "--db", url)
+    assert upgraded.returncode == 0, upgraded.stderr
+    created = leopard("token", "create", "--role", "admin", "--name", "root", "--db", url)
+    assert created.returncode == 0, created.stderr
+    token = created.stdout.strip()
+    stored = Database(url)
+    with stored.engine.connect() as connection:
+        hashes = connection.execute(text("SELECT token_hash FROM tokens")).scalars().all()
+    stored.dispose()
+    assert token not in hashes and len(hashes) == 1
+    clash = leopard("token", "create", "--role", "trainer", "--name", "root", "--db", url)
+    assert clash.returncode == 2 and "already exists with role admin" in clash.stderr
+    server = ServerProcess(url)
+    server.start()
+    try:
+        assert LeopardClient(server.url, token).whoami().role == "admin"
+    finally:
+        server.stop()
+
+
+def test_data_dir_holds_the_default_database(tmp_path: Path) -> None:
+    from server.config import Settings
+
+    settings = Settings(data_dir=tmp_path / "data")
+    assert settings.db_url == f"sqlite:///{(tmp_path / 'data' / 'leopard.db').resolve()}"
