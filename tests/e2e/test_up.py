@@ -9,6 +9,7 @@ directory then carries on, and Ctrl-C must leave no process behind and a consist
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -97,6 +98,18 @@ class Stack:
         self.process.send_signal(signal.SIGINT)
         return self.process.wait(timeout=60)
 
+    def kill_everything(self) -> None:
+        """After a failure: children run in their own sessions, so kill them one by one."""
+        if self.process.poll() is None:
+            self.process.send_signal(signal.SIGINT)
+            try:
+                self.process.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+        for pid_file in (self.data_dir / "pids").glob("*.pid"):
+            with contextlib.suppress(ProcessLookupError, ValueError):
+                os.killpg(int(pid_file.read_text()), signal.SIGKILL)
+
 
 def start_stack(data_dir: Path, log: Path) -> Stack:
     port = free_port()
@@ -147,8 +160,7 @@ def finished_run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str,
             "first_trainer": first_trainer,
         }
     finally:
-        if stack.process.poll() is None:
-            stack.process.kill()
+        stack.kill_everything()
         print(stack.log.read_text()[-5000:])
 
 
@@ -237,7 +249,6 @@ def test_a_second_up_on_the_same_data_directory_carries_on(
         assert second.stop() == 0
         assert not any(alive(pid) for pid in pids)
     finally:
-        if second.process.poll() is None:
-            second.process.kill()
+        second.kill_everything()
     queries = db_rows(first.data_dir, "SELECT COUNT(*) FROM queries")[0][0]
     assert queries == ITERATIONS * QUERIES
