@@ -1,0 +1,34 @@
+"""Shared fixtures: CliffWalking demonstrations, generated once per test session."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from trainer.demos import DemoConfig, DemoSet, Polarity, make_demonstrations
+
+CLIFF = "leopard/CliffWalking-v0"
+N_DEMOS = 8
+POLARITIES: tuple[Polarity, ...] = ("positive", "negative")
+
+
+def small_demo_config(polarity: Polarity) -> DemoConfig:
+    """Fewer agents than the table trains (2 rounds of 2 workers), with its training budget."""
+    n_agents = 4 if polarity == "positive" else 2
+    return DemoConfig.paper(CLIFF, polarity, n_agents=n_agents, n_selected=2, n_workers=2)
+
+
+@pytest.fixture(scope="session")
+def demo_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return tmp_path_factory.mktemp("demos")
+
+
+@pytest.fixture(scope="session")
+def cliff_demos(demo_dir: Path) -> dict[str, DemoSet]:
+    return {
+        polarity: make_demonstrations(
+            CLIFF, polarity, N_DEMOS, demo_dir, seed=0, config=small_demo_config(polarity)
+        )
+        for polarity in POLARITIES
+    }

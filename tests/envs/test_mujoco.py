@@ -1,0 +1,47 @@
+"""MuJoCo envs: gymnasium's dynamics out of the box, fixed horizon 1000, no termination."""
+
+from __future__ import annotations
+
+import gymnasium
+import numpy as np
+import pytest
+
+from tests.envs.recording import record
+
+
+@pytest.mark.parametrize("env_id", ["leopard/HalfCheetah-v4", "leopard/HalfCheetah-v5"])
+def test_half_cheetah_is_gymnasiums_out_of_the_box(env_id: str) -> None:
+    ours = record(gymnasium.make(env_id), seed=3, n_steps=50).arrays
+    theirs = gymnasium.make(env_id.removeprefix("leopard/"))
+    theirs.reset(seed=3)
+    for t, action in enumerate(ours["actions"]):
+        observation, reward, _, _, _ = theirs.step(action)
+        np.testing.assert_array_equal(observation, ours["observations"][t + 1])
+        assert reward == ours["rewards"][t]
+
+
+@pytest.mark.parametrize(
+    "env_id", ["leopard/HalfCheetah-v4", "leopard/HalfCheetah-v5", "leopard/Ant-v4"]
+)
+def test_episodes_truncate_at_exactly_1000_steps_and_never_terminate(env_id: str) -> None:
+    recording = record(gymnasium.make(env_id), seed=0, n_steps=1500)
+    assert len(recording.arrays["actions"]) == 1000
+    assert not any(recording.terminated)
+    assert recording.truncated == [False] * 999 + [True]
+
+
+def test_ant_carries_on_when_unhealthy() -> None:
+    def lift(env: gymnasium.Env[np.ndarray, np.ndarray]) -> None:
+        qpos = env.unwrapped.init_qpos.copy()  # type: ignore[attr-defined]
+        qpos[2] = 2.0  # torso far above the healthy z range [0.2, 1.0]
+        env.unwrapped.set_state(qpos, env.unwrapped.init_qvel)  # type: ignore[attr-defined]
+
+    ours, theirs = gymnasium.make("leopard/Ant-v4"), gymnasium.make("Ant-v4")
+    for env in (ours, theirs):
+        env.reset(seed=0)
+        lift(env)
+    action = np.zeros(8, dtype=np.float32)
+    assert theirs.step(action)[2] is True  # gymnasium's default terminates here
+    _, _, terminated, _, info = ours.step(action)
+    assert terminated is False
+    assert info["render_state"]["qpos"][2] > 1.0

@@ -1,0 +1,308 @@
+"""Demonstrations from agents trained on the true reward, as in the paper (Appendix B.2.2).
+
+Several agents are trained on the ground-truth reward (its negation for negative
+demonstrations); the best ``n_selected`` (by the mean signed true return of their last training
+episodes) are kept. Their training episodes are listed from the latest attempt to the first,
+interleaving the agents with the best agent first; the first ``n`` of that list are the
+demonstrations, ranked by true return (ties share a tier).
+
+On disk, under an output directory ``DIR``:
+
+- ``DIR/.cache/<Env-vN>-<polarity>-seed<S>/``: the ordered pool of each (env, polarity, seed)
+  and ``pool.json`` (settings, agent scores), so a second call is instant;
+- ``DIR/<Env-vN>-<polarity>/``: the latest selection: ``demo-000.npz`` ... in the npz format the
+  server accepts (checked against `trainer.envs.array_spec`) and ``ranking.json``:
+  ``{"env_id", "polarity", "seed", "files": [...], "returns": [...], "tiers": [[file, ...], ...]}``
+  with tiers best first.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from collections.abc import Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from server.arrays import decode_npz, encode_npz, validate_trajectory
+from trainer.envs import array_spec, env_defaults
+from trainer.types import Trajectory
+
+Polarity = Literal["positive", "negative"]
+RANKING_FILE = "ranking.json"
+POOL_FILE = "pool.json"
+
+
+@dataclass(frozen=True)
+class DemoConfig:
+    """How demonstrations are generated.
+
+    Attributes:
+        n_agents: agents trained.
+        n_selected: best agents whose episodes become demonstrations.
+        training_steps: environment steps each agent trains for.
+        keep_per_agent: latest training episodes each selected agent contributes to the pool.
+        score_episodes: an agent's score is the mean signed true return of its last this many
+            training episodes.
+        n_workers: agents trained at once, in separate processes (1: in this process).
+        agent_overrides: hyperparameters replacing the env's agent settings.
+    """
+
+    n_agents: int
+    n_selected: int
+    training_steps: int
+    keep_per_agent: int = 16
+    score_episodes: int = 10
+    n_workers: int = 1
+    agent_overrides: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        for name in ("n_selected", "training_steps", "keep_per_agent", "score_episodes"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.n_agents < self.n_selected:
+            raise ValueError(
+                f"n_agents ({self.n_agents}) must be at least n_selected ({self.n_selected})"
+            )
+        if self.n_workers < 1:
+            raise ValueError(f"n_workers must be >= 1, got {self.n_workers}")
+
+    @classmethod
+    def paper(cls, env_id: str, polarity: Polarity, **overrides: Any) -> DemoConfig:
+        """The per-env table's settings (`trainer.envs.defaults`), with ``overrides``."""
+        defaults = env_defaults(env_id).demo(polarity)
+        settings: dict[str, Any] = {
+            "n_agents": defaults.n_trained,
+            "n_selected": defaults.n_selected,
+            "training_steps": defaults.training_steps,
+            "agent_overrides": defaults.agent_overrides,
+        }
+        return cls(**{**settings, **overrides})
+
+
+@dataclass(frozen=True)
+class AgentRun:
+    """One trained demonstrator: its score and its latest training episodes, latest first."""
+
+    seed: int
+    score: float
+    latest: tuple[Trajectory, ...]
+
+
+@dataclass(frozen=True)
+class DemoSet:
+    """A written selection of demonstrations.
+
+    Attributes:
+        env_id: the leopard env.
+        polarity: "positive" or "negative".
+        paths: the npz files, in the paper's order (best agent's latest attempt first).
+        returns: true return of each file.
+        tiers: indices into ``paths``, best tier first; equal returns share a tier.
+    """
+
+    env_id: str
+    polarity: Polarity
+    paths: tuple[Path, ...]
+    returns: tuple[float, ...]
+    tiers: tuple[tuple[int, ...], ...]
+
+    def arrays(self, index: int) -> dict[str, np.ndarray]:
+        """The arrays of demonstration ``index``."""
+        return decode_npz(self.paths[index].read_bytes())
+
+
+def _sign(polarity: Polarity) -> float:
+    if polarity not in ("positive", "negative"):
+        raise ValueError(f"polarity must be 'positive' or 'negative', got {polarity!r}")
+    return 1.0 if polarity == "positive" else -1.0
+
+
+def interleave_latest_first(runs: Sequence[AgentRun]) -> list[Trajectory]:
+    """The paper's order: round robin over the agents, best first, each latest attempt first."""
+    ranked = sorted(runs, key=lambda run: run.score, reverse=True)
+    longest = max((len(run.latest) for run in ranked), default=0)
+    return [run.latest[k] for k in range(longest) for run in ranked if k < len(run.latest)]
+
+
+def rank_by_return(returns: Sequence[float]) -> tuple[tuple[int, ...], ...]:
+    """Tiers of indices, highest return first; exactly equal returns share a tier."""
+    tiers: dict[float, list[int]] = {}
+    for index in sorted(range(len(returns)), key=lambda i: -returns[i]):
+        tiers.setdefault(returns[index], []).append(index)
+    return tuple(tuple(tier) for tier in tiers.values())
+
+
+def _agent_seeds(seed: int, n_agents: int) -> list[int]:
+    state = np.random.SeedSequence(seed).generate_state(n_agents)
+    return [int(s) for s in state]
+
+
+def generate_pool(
+    env_id: str, polarity: Polarity, *, seed: int, config: DemoConfig
+) -> tuple[list[Trajectory], list[AgentRun]]:
+    """Train ``config.n_agents`` agents and order the selected ones' episodes.
+
+    Returns:
+        The ordered pool and every agent's run (best first).
+    """
+    jobs: list[dict[str, Any]] = [
+        dict(
+            env_id=env_id,
+            polarity=polarity,
+            seed=agent_seed,
+            training_steps=config.training_steps,
+            keep=config.keep_per_agent,
+            score_episodes=config.score_episodes,
+            agent_overrides=dict(config.agent_overrides),
+        )
+        for agent_seed in _agent_seeds(seed, config.n_agents)
+    ]
+    from trainer.demo_agents import train_demonstrator, train_in_worker
+
+    if config.n_workers == 1:
+        runs = [train_demonstrator(**job) for job in jobs]
+    else:
+        # spawn: a fresh interpreter per worker, never a fork of a process holding torch threads
+        context = get_context("spawn")
+        with ProcessPoolExecutor(config.n_workers, mp_context=context) as pool:
+            futures = [pool.submit(train_in_worker, **job) for job in jobs]
+            runs = [future.result() for future in futures]
+    runs.sort(key=lambda run: run.score, reverse=True)
+    return interleave_latest_first(runs[: config.n_selected]), runs
+
+
+def _env_slug(env_id: str) -> str:
+    return env_id.split("/", 1)[-1]
+
+
+def _write_atomically(directory: Path, files: dict[str, bytes]) -> None:
+    """Replace ``directory`` by one holding ``files``; a crash leaves no half-written set."""
+    staging = directory.with_name(f"{directory.name}.partial-{os.getpid()}")
+    shutil.rmtree(staging, ignore_errors=True)
+    staging.mkdir(parents=True)
+    for name, data in files.items():
+        (staging / name).write_bytes(data)
+    shutil.rmtree(directory, ignore_errors=True)
+    staging.rename(directory)
+
+
+def _cached_pool(directory: Path, key: dict[str, Any]) -> list[Trajectory] | None:
+    manifest = directory / POOL_FILE
+    if not manifest.exists():
+        return None
+    content = json.loads(manifest.read_text())
+    if content.get("key") != key:
+        return None  # made with other settings: regenerate
+    return [
+        Trajectory.from_arrays(decode_npz((directory / name).read_bytes()))
+        for name in content["files"]
+    ]
+
+
+def load_or_generate_pool(
+    env_id: str, polarity: Polarity, out_dir: Path, *, seed: int, config: DemoConfig
+) -> list[Trajectory]:
+    """The ordered pool for (env, polarity, seed) from the cache, generating it if missing."""
+    key = {"env_id": env_id, "polarity": polarity, "seed": seed, **asdict(config)}
+    key.pop("n_workers")  # parallelism does not change the result
+    key = json.loads(json.dumps(key))  # as it reads back from pool.json
+    directory = out_dir / ".cache" / f"{_env_slug(env_id)}-{polarity}-seed{seed}"
+    cached = _cached_pool(directory, key)
+    if cached is not None:
+        return cached
+    pool, runs = generate_pool(env_id, polarity, seed=seed, config=config)
+    spec = array_spec(env_id)
+    files = {
+        f"pool-{i:03d}.npz": encode_npz(validate_trajectory(t.to_arrays(), spec))
+        for i, t in enumerate(pool)
+    }
+    manifest = {
+        "key": key,
+        "files": list(files),
+        "agent_scores": [{"seed": run.seed, "score": run.score} for run in runs],
+    }
+    _write_atomically(directory, {**files, POOL_FILE: json.dumps(manifest, indent=1).encode()})
+    return pool
+
+
+def make_demonstrations(
+    env_id: str,
+    polarity: Polarity,
+    n: int,
+    out_dir: str | Path,
+    *,
+    seed: int = 0,
+    config: DemoConfig | None = None,
+) -> DemoSet:
+    """Write the first ``n`` demonstrations of (env, polarity, seed) and their ranking.
+
+    Args:
+        env_id: a leopard env id.
+        polarity: "positive" (trained on the true reward) or "negative" (on its negation).
+        n: demonstrations wanted; at most ``n_selected * keep_per_agent``.
+        out_dir: the output directory ``DIR`` (layout in the module docstring).
+        seed: seeds every agent and environment; part of the cache key.
+        config: generation settings (default: `DemoConfig.paper`).
+
+    Returns:
+        The written selection.
+    """
+    _sign(polarity)
+    config = config or DemoConfig.paper(env_id, polarity)
+    if n < 1:
+        raise ValueError(f"n must be >= 1, got {n}")
+    out = Path(out_dir)
+    pool = load_or_generate_pool(env_id, polarity, out, seed=seed, config=config)
+    if n > len(pool):
+        raise ValueError(
+            f"asked for {n} demonstrations but the pool holds {len(pool)} "
+            f"({config.n_selected} agents x up to {config.keep_per_agent} episodes)"
+        )
+    chosen = pool[:n]
+    names = [f"demo-{i:03d}.npz" for i in range(n)]
+    returns = [t.true_return for t in chosen]
+    tiers = rank_by_return(returns)
+    ranking = {
+        "env_id": env_id,
+        "polarity": polarity,
+        "seed": seed,
+        "files": names,
+        "returns": returns,
+        "tiers": [[names[i] for i in tier] for tier in tiers],
+    }
+    directory = out / f"{_env_slug(env_id)}-{polarity}"
+    files = {name: encode_npz(t.to_arrays()) for name, t in zip(names, chosen, strict=True)}
+    _write_atomically(directory, {**files, RANKING_FILE: json.dumps(ranking, indent=1).encode()})
+    return read_demo_set(directory)
+
+
+def read_demo_set(directory: str | Path) -> DemoSet:
+    """Read a selection written by `make_demonstrations` (its ``ranking.json`` and files)."""
+    directory = Path(directory)
+    ranking_path = directory / RANKING_FILE
+    if not ranking_path.exists():
+        raise ValueError(f"{directory} holds no {RANKING_FILE}; not a demonstration set")
+    ranking = json.loads(ranking_path.read_text())
+    names = list(ranking["files"])
+    index = {name: i for i, name in enumerate(names)}
+    return DemoSet(
+        env_id=ranking["env_id"],
+        polarity=ranking["polarity"],
+        paths=tuple(directory / name for name in names),
+        returns=tuple(float(r) for r in ranking["returns"]),
+        tiers=tuple(tuple(index[name] for name in tier) for tier in ranking["tiers"]),
+    )
+
+
+def find_demo_sets(out_dir: str | Path, env_id: str | None = None) -> list[DemoSet]:
+    """Every selection under ``out_dir`` (optionally of one env), positive first."""
+    sets = [read_demo_set(p.parent) for p in sorted(Path(out_dir).glob(f"*/{RANKING_FILE}"))]
+    chosen = [s for s in sets if env_id is None or s.env_id == env_id]
+    return sorted(chosen, key=lambda s: (s.env_id, s.polarity != "positive"))

@@ -1,0 +1,186 @@
+"""The paper's per-environment settings (Appendix C, Table 3, and Figures 6-7), in one place.
+
+Everything else (trainer, demonstrations, oracle, benchmarks) reads its per-env numbers here.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Any, Literal
+
+
+@dataclass(frozen=True)
+class DemoDefaults:
+    """How the demonstrators of one polarity are trained (Appendix B.2.2).
+
+    Attributes:
+        n_selected: the paper's ``n_selected``: best agents whose episodes are used
+            (Figures 6 and 7).
+        n_trained: agents trained before the best are selected (the paper: "several"; ours).
+        training_steps: environment steps each agent trains for (ours).
+        agent_overrides: hyperparameters that differ from the env's agent (ours).
+    """
+
+    n_selected: int
+    n_trained: int
+    training_steps: int
+    agent_overrides: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.n_selected < 1 or self.training_steps < 1:
+            raise ValueError("n_selected and training_steps must be >= 1")
+        if self.n_trained < self.n_selected:
+            raise ValueError(
+                f"n_trained ({self.n_trained}) must be at least n_selected ({self.n_selected})"
+            )
+
+
+@dataclass(frozen=True)
+class EnvDefaults:
+    """Settings of one leopard environment.
+
+    Attributes:
+        env_id: the registered gymnasium id (``leopard/...``).
+        horizon: fixed episode length; episodes never terminate, they truncate here.
+        fragment_length: length of the fragments compared in preference queries.
+        total_rollout_steps: ``n_rollout-steps`` of Algorithm 1 over all iterations.
+        algorithm: the RL algorithm: PPO for discrete actions, SAC for continuous ones.
+        zoo_env_id: the RL Baselines3 Zoo entry whose hyperparameters the agent uses (``None``:
+            the zoo has none for this env, so its algorithm defaults apply).
+        agent_overrides: hyperparameters that differ from the zoo's (the paper's LunarLander
+            entropy bonus).
+        preference_reward: ground truth the oracle compares fragments by: the true reward, or
+            CliffWalking's shaped ``info["shaped_reward"]``.
+        n_iterations: iterations of Algorithm 1.
+        n_seeds: random seeds per configuration in the paper's experiments.
+        demo_positive: how positive demonstrators are trained.
+        demo_negative: how negative demonstrators are trained.
+    """
+
+    env_id: str
+    horizon: int
+    fragment_length: int
+    total_rollout_steps: int
+    algorithm: Literal["PPO", "SAC"]
+    zoo_env_id: str | None
+    demo_positive: DemoDefaults
+    demo_negative: DemoDefaults
+    agent_overrides: Mapping[str, Any] = field(default_factory=dict)
+    preference_reward: Literal["true", "shaped"] = "true"
+    n_iterations: int = 8
+    n_seeds: int = 16
+
+    def __post_init__(self) -> None:
+        if not self.env_id.startswith("leopard/"):
+            raise ValueError(f"env_id must be in the leopard namespace, got {self.env_id!r}")
+        if self.algorithm not in ("PPO", "SAC"):
+            raise ValueError(f"algorithm must be 'PPO' or 'SAC', got {self.algorithm!r}")
+        if self.preference_reward not in ("true", "shaped"):
+            raise ValueError(
+                f"preference_reward must be 'true' or 'shaped', got {self.preference_reward!r}"
+            )
+        if not 1 <= self.fragment_length <= self.horizon:
+            raise ValueError(
+                f"fragment_length must lie in [1, horizon={self.horizon}], "
+                f"got {self.fragment_length}"
+            )
+        for name in ("horizon", "total_rollout_steps", "n_iterations", "n_seeds"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+
+    def demo(self, polarity: Literal["positive", "negative"]) -> DemoDefaults:
+        """How demonstrators of this polarity are trained."""
+        if polarity == "positive":
+            return self.demo_positive
+        if polarity == "negative":
+            return self.demo_negative
+        raise ValueError(f"polarity must be 'positive' or 'negative', got {polarity!r}")
+
+
+# CliffWalking's demonstrators learn from the sparse true reward with a linear (tabular) policy
+# and value function over the one-hot cell: a shared hidden layer spreads "go up, away from the
+# cliff" to every cell within a few updates and the agent stops exploring before it ever finds
+# the goal; per-cell logits keep exploring elsewhere, and need a larger step size.
+CLIFF_WALKING_DEMO_AGENT: Mapping[str, Any] = {
+    "policy_kwargs": {"net_arch": []},
+    "learning_rate": 3e-3,
+}
+_ZOO_STEPS = 1_000_000  # rl_zoo3's n_timesteps for PPO on LunarLander-v3, SAC on MuJoCo
+
+ENV_DEFAULTS: Mapping[str, EnvDefaults] = MappingProxyType(
+    {
+        d.env_id: d
+        for d in (
+            EnvDefaults(
+                env_id="leopard/CliffWalking-v0",
+                horizon=250,
+                fragment_length=16,
+                total_rollout_steps=256_000,
+                algorithm="PPO",
+                zoo_env_id=None,
+                preference_reward="shaped",
+                # In trials, 2 of 3 seeds always reached the goal after 30k steps and the third
+                # had begun to; falling off the cliff is learnt far sooner.
+                demo_positive=DemoDefaults(4, 6, 40_000, CLIFF_WALKING_DEMO_AGENT),
+                demo_negative=DemoDefaults(8, 8, 10_000, CLIFF_WALKING_DEMO_AGENT),
+            ),
+            EnvDefaults(
+                env_id="leopard/LunarLander-v0",
+                horizon=250,
+                fragment_length=32,
+                total_rollout_steps=8_000_000,
+                algorithm="PPO",
+                zoo_env_id="LunarLander-v3",
+                agent_overrides={"ent_coef": 0.05},
+                demo_positive=DemoDefaults(8, 12, _ZOO_STEPS),
+                demo_negative=DemoDefaults(8, 12, _ZOO_STEPS),
+            ),
+            EnvDefaults(
+                env_id="leopard/HalfCheetah-v4",
+                horizon=1000,
+                fragment_length=32,
+                total_rollout_steps=2_000_000,
+                algorithm="SAC",
+                zoo_env_id="HalfCheetah-v4",
+                demo_positive=DemoDefaults(4, 8, _ZOO_STEPS),
+                demo_negative=DemoDefaults(8, 12, _ZOO_STEPS),
+            ),
+            EnvDefaults(
+                env_id="leopard/HalfCheetah-v5",
+                horizon=1000,
+                fragment_length=32,
+                total_rollout_steps=2_000_000,
+                algorithm="SAC",
+                zoo_env_id="HalfCheetah-v4",  # the zoo has no v5 entry; same task
+                demo_positive=DemoDefaults(4, 8, _ZOO_STEPS),
+                demo_negative=DemoDefaults(8, 12, _ZOO_STEPS),
+            ),
+            EnvDefaults(
+                env_id="leopard/Ant-v4",
+                horizon=1000,
+                fragment_length=32,
+                total_rollout_steps=4_000_000,
+                algorithm="SAC",
+                zoo_env_id="Ant-v4",
+                demo_positive=DemoDefaults(8, 12, _ZOO_STEPS),
+                demo_negative=DemoDefaults(4, 8, _ZOO_STEPS),
+            ),
+        )
+    }
+)
+
+ENV_IDS: tuple[str, ...] = tuple(ENV_DEFAULTS)
+
+
+def env_defaults(env_id: str) -> EnvDefaults:
+    """The settings of a leopard env.
+
+    Raises:
+        ValueError: for an id that is not one of `ENV_IDS`, listing the known ids.
+    """
+    try:
+        return ENV_DEFAULTS[env_id]
+    except KeyError:
+        raise ValueError(f"unknown env {env_id!r}; known envs: {', '.join(ENV_IDS)}") from None
