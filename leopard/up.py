@@ -15,8 +15,6 @@ import sys
 from pathlib import Path
 from typing import Any
 
-import httpx
-
 from leopard.supervisor import ProcessSpec, Supervisor
 
 DEFAULT_ENV = "leopard/CliffWalking-v0"
@@ -196,6 +194,8 @@ def env_registered(url: str, token: str, env: str) -> bool:
 
 
 def server_healthy(url: str) -> bool:
+    import httpx  # only when running: keeps `leopard --help` instant
+
     try:
         return httpx.get(f"{url}/api/v1/health", timeout=2.0).status_code == 200
     except httpx.HTTPError:
