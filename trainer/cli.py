@@ -127,6 +127,7 @@ def _run_oracle(args: argparse.Namespace) -> int:
     from trainer.teacher import Teacher
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
+    logging.getLogger("httpx").setLevel(logging.WARNING)  # one line per request drowns the log
     log = logging.getLogger("leopard.oracle")
     teacher = Teacher(
         beta=args.beta,
