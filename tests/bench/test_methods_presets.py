@@ -1,0 +1,94 @@
+"""The method registry and the presets against the paper's numbers (Section 4.1, Table 1)."""
+
+from __future__ import annotations
+
+import pytest
+
+from trainer.bench.methods import METHODS, get_method, parse_methods
+from trainer.bench.presets import get_preset, with_overrides
+
+CLIFF = "leopard/CliffWalking-v0"
+
+
+def test_registry_holds_every_method_of_the_brief() -> None:
+    expected = {
+        "leopard-prefs",
+        "leopard-pos",
+        "leopard-prefs-pos",
+        "leopard-pos-neg",
+        "leopard-all",
+        "rlhf",
+        "ailp",
+    }
+    for epochs in (1, 2, 4, 8):
+        expected |= {f"deepirl-e{epochs}", f"deepirl-rlhf-e{epochs}", f"ailp-e{epochs}"}
+    assert expected <= set(METHODS)
+
+
+@pytest.mark.parametrize(
+    ("method", "amounts"),
+    [
+        # Paper, CliffWalking: mixed setting n_demos=2, n_prefs=64; positive demos only 4.
+        ("leopard-prefs-pos", (64, 2, 0)),
+        ("deepirl-rlhf-e4", (64, 2, 0)),
+        ("ailp", (64, 2, 0)),
+        ("leopard-pos", (0, 4, 0)),
+        ("deepirl-e2", (0, 4, 0)),
+        ("leopard-prefs", (128, 0, 0)),
+        ("rlhf", (128, 0, 0)),
+        ("leopard-pos-neg", (0, 2, 2)),
+        ("leopard-all", (43, 1, 1)),
+    ],
+)
+def test_cliffwalking_feedback_amounts(method: str, amounts: tuple[int, int, int]) -> None:
+    budget = get_preset(CLIFF).budget
+    got = get_method(method).amounts(max_prefs=budget.max_prefs, max_demos=budget.max_demos)
+    assert (got.n_prefs, got.n_pos_demos, got.n_neg_demos) == amounts
+
+
+@pytest.mark.parametrize(
+    ("env_id", "horizon", "fragment", "steps", "mixed"),
+    [
+        ("leopard/HalfCheetah-v4", 1000, 32, 2_000_000, (256, 4)),
+        (CLIFF, 250, 16, 256_000, (64, 2)),
+        ("leopard/LunarLander-v0", 250, 32, 8_000_000, (256, 4)),
+        ("leopard/Ant-v4", 1000, 32, 4_000_000, (512, 4)),
+    ],
+)
+def test_paper_presets_follow_table_1(
+    env_id: str, horizon: int, fragment: int, steps: int, mixed: tuple[int, int]
+) -> None:
+    preset = get_preset(env_id, "paper")
+    budget = preset.budget
+    assert (budget.horizon, budget.fragment_length, budget.total_rollout_steps) == (
+        horizon,
+        fragment,
+        steps,
+    )
+    assert budget.n_iterations == 8 and preset.seeds == 16
+    both = get_method("leopard-prefs-pos").amounts(
+        max_prefs=budget.max_prefs, max_demos=budget.max_demos
+    )
+    assert (both.n_prefs, both.n_pos_demos) == mixed
+    reduced = get_preset(env_id, "reduced")
+    assert reduced.budget.total_rollout_steps < steps and reduced.seeds < 16
+
+
+def test_methods_are_validated() -> None:
+    assert [m.name for m in parse_methods("rlhf, ailp,rlhf")] == ["rlhf", "ailp"]
+    with pytest.raises(ValueError, match="unknown method 'leopard'"):
+        parse_methods("leopard")
+    with pytest.raises(ValueError, match="at least one method"):
+        parse_methods(" , ")
+    assert get_method("deepirl-e4").epochs_label == "4"
+    assert get_method("ailp").epochs_label == "Dynamic"
+
+
+def test_budget_overrides_and_their_errors() -> None:
+    budget = with_overrides(get_preset(CLIFF).budget, n_iterations=4, max_prefs=None)
+    assert budget.n_iterations == 4 and budget.max_prefs == 128
+    assert budget.steps_per_iteration == 256_000 // 5
+    with pytest.raises(ValueError, match="less than one episode"):
+        with_overrides(budget, total_rollout_steps=1000)
+    with pytest.raises(ValueError, match="no preset 'huge'"):
+        get_preset(CLIFF, "huge")

@@ -1,0 +1,1 @@
+"""Benchmark runner: methods, paper presets, a resumable job runner, tables and figures."""

@@ -1,0 +1,116 @@
+"""``leopard bench``: run a benchmark sweep and write its tables and figures."""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+from pathlib import Path
+from typing import Any
+
+
+def register(subparsers: Any) -> None:
+    """Add the ``bench`` command to the ``leopard`` CLI."""
+    parser = subparsers.add_parser(
+        "bench",
+        help="run (method, seed) jobs with the synthetic oracle; write table.md and figures",
+        description=(
+            "Run every (method, seed) as an independent, resumable job (finished jobs are "
+            "skipped), then write results.csv, table.md and PNG figures into --out."
+        ),
+    )
+    parser.add_argument("--env", required=True, help="env id, e.g. leopard/CliffWalking-v0")
+    parser.add_argument(
+        "--methods",
+        default="leopard-prefs-pos",
+        help="comma-separated method names (see trainer.bench.methods)",
+    )
+    parser.add_argument(
+        "--seeds", type=int, default=None, help="number of seeds 0..N-1 (default: the preset's)"
+    )
+    parser.add_argument("--workers", type=int, default=1, help="local worker processes")
+    parser.add_argument(
+        "--ray",
+        metavar="ADDRESS",
+        default=None,
+        help="run on Ray: a cluster address, 'auto', or 'local'",
+    )
+    parser.add_argument("--out", type=Path, required=True, help="output directory")
+    parser.add_argument("--preset", default="paper", help="paper | reduced | smoke")
+    parser.add_argument(
+        "--demos",
+        type=Path,
+        default=None,
+        help="demonstration cache (trainer.demos layout; default OUT/demos), "
+        "generated before the jobs start if missing",
+    )
+    budget = parser.add_argument_group("budget overrides (default: the preset's)")
+    budget.add_argument("--total-steps", dest="total_rollout_steps", type=int)
+    budget.add_argument("--iterations", dest="n_iterations", type=int)
+    budget.add_argument("--max-prefs", dest="max_prefs", type=int)
+    budget.add_argument("--max-demos", dest="max_demos", type=int)
+    budget.add_argument("--fragment-length", dest="fragment_length", type=int)
+    parser.add_argument(
+        "--report-only",
+        action="store_true",
+        help="only rebuild the tables and figures from finished jobs",
+    )
+    parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    parser.set_defaults(handler=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from trainer.bench.methods import parse_methods
+    from trainer.bench.presets import get_preset, with_overrides
+    from trainer.bench.runner import load_results, make_jobs, run_jobs
+
+    out: Path = args.out.resolve()
+    failed: list[Path] = []
+    if not args.report_only:
+        try:
+            preset = get_preset(args.env, args.preset)
+            budget = with_overrides(
+                preset.budget,
+                total_rollout_steps=args.total_rollout_steps,
+                n_iterations=args.n_iterations,
+                max_prefs=args.max_prefs,
+                max_demos=args.max_demos,
+                fragment_length=args.fragment_length,
+            )
+            methods = [m.name for m in parse_methods(args.methods)]
+            demos_dir = args.demos or out / "demos"
+            jobs = make_jobs(
+                args.env, methods, args.seeds or preset.seeds, budget, demos_dir=str(demos_dir)
+            )
+        except ValueError as error:
+            print(f"leopard bench: {error}", file=sys.stderr)
+            return 2
+        # Heavy (torch, SB3) and only needed once the arguments are known to be good.
+        from trainer.bench.job import prepare_demonstrations, run_job
+
+        out.mkdir(parents=True, exist_ok=True)
+        with (out / "command.txt").open("a") as handle:
+            handle.write("leopard " + shlex.join(sys.argv[1:]) + "\n")
+        prepare_demonstrations(args.env, methods, budget, demos_dir, workers=args.workers)
+        written = run_jobs(
+            jobs,
+            out,
+            job_fn=run_job,
+            workers=args.workers,
+            ray_address=args.ray,
+            progress=not args.no_progress,
+        )
+        failed = [path for path in written if path.name.endswith(".error.txt")]
+        for path in failed:
+            print(f"leopard bench: job failed, traceback in {path}", file=sys.stderr)
+    results = load_results(out)
+    if not results:
+        print(f"leopard bench: no finished jobs under {out}", file=sys.stderr)
+        return 1
+    from trainer.bench.figures import write_figures
+    from trainer.bench.report import summarise, write_report
+
+    paths = write_report(results, out)
+    figures = write_figures(summarise(results), out)
+    print(f"{len(results)} jobs; wrote {paths['table']}, {paths['csv']} and {len(figures)} figures")
+    return 1 if failed else 0

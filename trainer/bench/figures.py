@@ -1,0 +1,145 @@
+"""Figures like the paper's: ground-truth return per iteration, mean with shaded standard error.
+
+Solid lines are smoothed means (centred moving average), dashed lines the raw means, as in
+the paper's Figures 2-3 and their appendix breakdowns. One PNG per (env, figure group); a group
+whose methods have no results is not drawn.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")  # files only; never a display
+import matplotlib.pyplot as plt
+import numpy as np
+
+from trainer.bench.methods import EPOCH_SETTINGS, METHODS
+from trainer.bench.report import MIX_METHODS, Summary
+
+SMOOTHING = 1  # half-width, in iterations, of the centred moving average
+
+# Figure groups: (file stem, title, candidate methods, pick the best of each label only).
+GROUPS: tuple[tuple[str, str, tuple[str, ...], bool], ...] = (
+    (
+        "baselines_prefs_pos",
+        "Preferences and positive demos vs baselines",
+        (
+            "leopard-prefs-pos",
+            "ailp",
+            *(f"ailp-e{e}" for e in EPOCH_SETTINGS),
+            *(f"deepirl-rlhf-e{e}" for e in EPOCH_SETTINGS),
+        ),
+        True,
+    ),
+    (
+        "baselines_pos",
+        "Positive demos only vs baselines",
+        (
+            "leopard-pos",
+            "ailp-pos",
+            *(f"ailp-pos-e{e}" for e in EPOCH_SETTINGS),
+            *(f"deepirl-e{e}" for e in EPOCH_SETTINGS),
+        ),
+        True,
+    ),
+    ("mix", "LEOPARD with each feedback mix", MIX_METHODS, False),
+    ("prefs", "Preferences only: LEOPARD vs RLHF", ("leopard-prefs", "rlhf"), False),
+    (
+        "deepirl_rlhf_epochs",
+        "DeepIRL then RLHF by RM epochs per iteration",
+        tuple(f"deepirl-rlhf-e{e}" for e in EPOCH_SETTINGS),
+        False,
+    ),
+    (
+        "deepirl_epochs",
+        "DeepIRL by RM epochs per iteration",
+        tuple(f"deepirl-e{e}" for e in EPOCH_SETTINGS),
+        False,
+    ),
+    (
+        "ailp_epochs",
+        "AILP (prefs + pos demos) by RM epochs per iteration",
+        ("ailp", *(f"ailp-e{e}" for e in EPOCH_SETTINGS)),
+        False,
+    ),
+)
+
+
+def smooth(values: Sequence[float] | np.ndarray, *, half_width: int = SMOOTHING) -> np.ndarray:
+    """Centred moving average over ``2 * half_width + 1`` iterations (fewer at the ends).
+
+    Centred rather than trailing, so the smoothed curve does not lag the raw one.
+    """
+    raw = np.asarray(values, dtype=float)
+    return np.array(
+        [raw[max(0, t - half_width) : t + half_width + 1].mean() for t in range(len(raw))]
+    )
+
+
+def best_per_label(names: Sequence[str], summaries: Mapping[str, Summary]) -> list[str]:
+    """Keep, for each table label (e.g. "AILP"), only its setting with the best final mean."""
+    best: dict[str, str] = {}
+    for name in names:
+        if name not in summaries or not summaries[name].finals:
+            continue
+        label = METHODS[name].label
+        if label not in best or summaries[name].mean > summaries[best[label]].mean:
+            best[label] = name
+    return list(best.values())
+
+
+def _legend(name: str, pick_best: bool) -> str:
+    method = METHODS[name]
+    if method.loss == "leopard":
+        return f"LEOPARD ({method.label.lower()})" if not pick_best else "LEOPARD"
+    epochs = "dynamic" if method.epochs is None else f"{method.epochs} epochs"
+    return f"{method.label} ({epochs})"
+
+
+def plot_group(
+    names: Sequence[str],
+    summaries: Mapping[str, Summary],
+    path: Path,
+    *,
+    title: str,
+    pick_best: bool = False,
+) -> None:
+    """Draw one figure of several methods' per-iteration curves and save it as a PNG."""
+    fig, ax = plt.subplots(figsize=(6.0, 4.0), dpi=110)
+    for index, name in enumerate(names):
+        summary = summaries[name]
+        mean = np.asarray(summary.curve_mean)
+        stderr = np.asarray(summary.curve_stderr)
+        iterations = np.arange(len(mean))
+        color = f"C{index}"
+        ax.fill_between(iterations, mean - stderr, mean + stderr, color=color, alpha=0.2)
+        ax.plot(iterations, smooth(mean), color=color, label=_legend(name, pick_best))
+        ax.plot(iterations, mean, color=color, linestyle="--", linewidth=0.8)
+    ax.set_xlabel("iteration")
+    ax.set_ylabel("ground-truth return")
+    ax.set_title(title, fontsize=10)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def write_figures(summaries: Mapping[tuple[str, str], Summary], out_dir: Path) -> list[Path]:
+    """Every figure group with results, per env, as ``<env>_<group>.png`` in ``out_dir``."""
+    written = []
+    for env_id in sorted({env for env, _ in summaries}):
+        by_method = {m: s for (e, m), s in summaries.items() if e == env_id and s.finals}
+        env_name = env_id.split("/")[-1]
+        for stem, title, candidates, pick_best in GROUPS:
+            present = [m for m in candidates if m in by_method]
+            names = best_per_label(present, by_method) if pick_best else present
+            if not names:
+                continue
+            path = out_dir / f"{env_name}_{stem}.png"
+            plot_group(names, by_method, path, title=f"{env_name}: {title}", pick_best=pick_best)
+            written.append(path)
+    return written

@@ -1,0 +1,221 @@
+"""One benchmark job: Algorithm 1 with the in-process synthetic oracle for one (method, seed).
+
+The method decides the feedback the oracle gives (amounts from the budget's maxima), and the
+reward-model objective: LEOPARD's loss with dynamic stopping, or a baseline loss
+(`trainer.baselines`) with dynamic stopping or a fixed number of epochs per iteration. The
+reward model, agent, rollouts and budget are the same for every method, so only the loss
+differs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from trainer.baselines.ailp import AilpLoss
+from trainer.baselines.bradley_terry import BradleyTerryLoss
+from trainer.baselines.deep_irl import MaxEntIrlLoss
+from trainer.baselines.fixed_epochs import train_fixed_epochs
+from trainer.baselines.schedule import deepirl_then_rlhf_phase
+from trainer.bench.methods import FeedbackAmounts, LossFamily, Method, get_method
+from trainer.bench.presets import Budget
+from trainer.bench.runner import Job
+from trainer.config import LoopConfig, RewardTrainingConfig
+from trainer.dataset import FeedbackDataset, restrict_ranking
+from trainer.leopard_loss import LeopardLoss, LossFactory
+from trainer.loop import IterationReport, LeopardLoop, RewardTrainer
+from trainer.reward_net import RewardNet
+from trainer.reward_training import RewardTrainingResult, train_reward_model
+from trainer.synthetic import SyntheticFeedback, preference_rewards_for
+from trainer.types import DemonstrationSet, Polarity, Ranking, Trajectory
+
+# Paper footnote: on CliffWalking agent trajectories can be as bad as the negative
+# demonstrations, so the demonstration order is split in two there.
+SPLIT_DEMONSTRATION_ENVS = frozenset({"leopard/CliffWalking-v0"})
+
+# (loss, data sources its "epoch" counts) per single-loss family.
+_LOSSES: dict[str, tuple[LossFactory, tuple[str, ...]]] = {
+    "leopard": (LeopardLoss, ("positive", "negative", "agent", "preferences")),
+    "rlhf": (BradleyTerryLoss, ("preferences",)),
+    "deepirl": (MaxEntIrlLoss, ("positive", "agent")),
+    "ailp": (AilpLoss, ("positive", "agent", "preferences")),
+}
+
+DemonstrationProvider = Callable[[str, FeedbackAmounts], DemonstrationSet]
+
+
+def _train_with(
+    family: str, epochs: int | None, config: RewardTrainingConfig
+) -> Callable[[RewardNet, FeedbackDataset, np.random.Generator], RewardTrainingResult]:
+    loss, sources = _LOSSES[family]
+
+    def train(model: RewardNet, data: FeedbackDataset, rng: np.random.Generator) -> Any:
+        if epochs is None:
+            return train_reward_model(model, data, rng=rng, config=config, loss_factory=loss)
+        return train_fixed_epochs(
+            model, data, epochs=epochs, sources=sources, loss_factory=loss, rng=rng, config=config
+        )
+
+    return train
+
+
+def reward_trainer(
+    method: Method, *, n_iterations: int, config: RewardTrainingConfig
+) -> RewardTrainer:
+    """TrainRewardModel for ``method``: its loss, stopping and (DeepIRL then RLHF) schedule."""
+    family: LossFamily = method.loss
+    if family == "deepirl-rlhf":
+        phases = {phase: _train_with(phase, method.epochs, config) for phase in ("deepirl", "rlhf")}
+
+        def scheduled(
+            model: RewardNet, data: FeedbackDataset, iteration: int, rng: np.random.Generator
+        ) -> RewardTrainingResult:
+            return phases[deepirl_then_rlhf_phase(iteration, n_iterations)](model, data, rng)
+
+        return scheduled
+    single = _train_with(family, method.epochs, config)
+    return lambda model, data, iteration, rng: single(model, data, rng)
+
+
+def keep_first(demos: DemonstrationSet, amounts: FeedbackAmounts) -> DemonstrationSet:
+    """The first n of each polarity (the paper gives "the first n demonstrations from this
+    list"), with the rankings restricted to them."""
+
+    for polarity, have, want in (
+        ("positive", len(demos.positives), amounts.n_pos_demos),
+        ("negative", len(demos.negatives), amounts.n_neg_demos),
+    ):
+        if have < want:
+            raise ValueError(
+                f"the method needs {want} {polarity} demonstrations, only {have} were provided"
+            )
+    return DemonstrationSet(
+        positives=demos.positives[: amounts.n_pos_demos],
+        negatives=demos.negatives[: amounts.n_neg_demos],
+        positive_ranking=restrict_ranking(demos.positive_ranking, np.arange(amounts.n_pos_demos)),
+        negative_ranking=restrict_ranking(demos.negative_ranking, np.arange(amounts.n_neg_demos)),
+    )
+
+
+def _iteration_stats(report: IterationReport) -> dict[str, Any]:
+    training = report.reward_training
+    return {
+        "iteration": report.iteration,
+        "steps": training.steps,
+        "stop_reason": training.stop_reason,
+        "first_loss": training.losses[0] if training.losses else None,
+        "final_loss": training.losses[-1] if training.losses else None,
+        "episodes": len(report.agent_returns),
+        "feedback": report.feedback_counts,
+    }
+
+
+def run_job_with(job: Job, demonstrations: DemonstrationProvider) -> dict[str, Any]:
+    """Run Algorithm 1 for one job, taking demonstrations from ``demonstrations``.
+
+    Returns:
+        ``returns``: ``[n_iterations + 1]`` mean ground-truth return of the episodes of each
+        phase (index 0: the random rollouts; index i: the agent while training in iteration
+        i); ``reward_model``: per-iteration training stats; ``feedback``: the amounts used.
+    """
+    torch.set_num_threads(1)  # one job per core; torch's own threads would oversubscribe
+    torch.manual_seed(job.seed)
+    method = get_method(job.method)
+    budget = job.budget
+    amounts = method.amounts(max_prefs=budget.max_prefs, max_demos=budget.max_demos)
+    training_config = RewardTrainingConfig(
+        split_demonstrations=job.env_id in SPLIT_DEMONSTRATION_ENVS
+    )
+    config = LoopConfig(
+        env_id=job.env_id,
+        total_rollout_steps=budget.total_rollout_steps,
+        n_preferences=amounts.n_prefs,
+        fragment_length=budget.fragment_length,
+        n_iterations=budget.n_iterations,
+        seed=job.seed,
+        reward_training=training_config,
+    )
+    demos = keep_first(demonstrations(job.env_id, amounts), amounts)
+    source = SyntheticFeedback(
+        rng=np.random.default_rng([job.seed, 1]),
+        demonstrations=demos,
+        step_rewards=preference_rewards_for(job.env_id),
+    )
+    loop = LeopardLoop(
+        config,
+        source,
+        rng=np.random.default_rng([job.seed, 0]),
+        reward_trainer=reward_trainer(
+            method, n_iterations=budget.n_iterations, config=training_config
+        ),
+    )
+    loop.start()
+    returns = [float(np.mean([t.true_return for t in loop.new_trajectories]))]
+    reports = [loop.iterate() for _ in range(budget.n_iterations)]
+    returns += [r.agent_return_mean for r in reports]
+    return {
+        "returns": returns,
+        "reward_model": [_iteration_stats(r) for r in reports],
+        "feedback": dataclasses.asdict(amounts),
+    }
+
+
+def _pool(env_id: str, polarity: Polarity, demos_dir: Path, workers: int = 1) -> list[Trajectory]:
+    from trainer.demos import DemoConfig, load_or_generate_pool
+
+    config = DemoConfig.paper(env_id, polarity, n_workers=workers)
+    # One fixed demonstration list per env (seed 0) for every run, as in the paper.
+    return load_or_generate_pool(env_id, polarity, demos_dir, seed=0, config=config)
+
+
+def prepare_demonstrations(
+    env_id: str, methods: Sequence[str], budget: Budget, demos_dir: Path, *, workers: int = 1
+) -> None:
+    """Generate (or find cached) the demonstration pools the methods need, before any job runs,
+    so that parallel jobs only ever read the cache."""
+    needed = [
+        get_method(m).amounts(max_prefs=budget.max_prefs, max_demos=budget.max_demos)
+        for m in methods
+    ]
+    counts: tuple[tuple[Polarity, int], ...] = (
+        ("positive", max((a.n_pos_demos for a in needed), default=0)),
+        ("negative", max((a.n_neg_demos for a in needed), default=0)),
+    )
+    for polarity, count in counts:
+        if count:
+            _pool(env_id, polarity, demos_dir, workers)
+
+
+def generated_demonstrations(demos_dir: Path) -> DemonstrationProvider:
+    """The paper's demonstrations (agents trained on the true reward, `trainer.demos`): the
+    first n of the ordered pool, ranked by true return."""
+
+    def provide(env_id: str, amounts: FeedbackAmounts) -> DemonstrationSet:
+        from trainer.demos import rank_by_return
+
+        chosen: dict[str, tuple[Trajectory, ...]] = {}
+        rankings: dict[str, Ranking | None] = {}
+        wanted: tuple[tuple[Polarity, int], ...] = (
+            ("positive", amounts.n_pos_demos),
+            ("negative", amounts.n_neg_demos),
+        )
+        for polarity, n in wanted:
+            chosen[polarity] = tuple(_pool(env_id, polarity, demos_dir)[:n]) if n else ()
+            returns = [t.true_return for t in chosen[polarity]]
+            rankings[polarity] = Ranking(rank_by_return(returns)) if returns else None
+        return DemonstrationSet(
+            chosen["positive"], chosen["negative"], rankings["positive"], rankings["negative"]
+        )
+
+    return provide
+
+
+def run_job(job: Job) -> dict[str, Any]:
+    """The `leopard bench` job: `run_job_with` the paper's generated demonstrations, read from
+    the cache under the job's ``demos_dir`` (see `prepare_demonstrations`)."""
+    return run_job_with(job, generated_demonstrations(Path(job.demos_dir)))

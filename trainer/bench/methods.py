@@ -1,0 +1,147 @@
+"""The method registry: each benchmark method as a loss, a feedback mix and an epoch setting.
+
+Feedback amounts follow the paper (Section 4.1 and its footnote): each env has a maximum number
+of preferences and of demonstrations, the amounts with which LEOPARD "performs moderately well"
+on a single feedback type; a method using several types gets an equal share of each maximum
+(50/50 for two types, a third each for three). Negative demonstrations share the positive
+maximum, which the paper does not state separately.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+LossFamily = Literal["leopard", "rlhf", "deepirl", "deepirl-rlhf", "ailp"]
+EPOCH_SETTINGS: tuple[int, ...] = (1, 2, 4, 8)
+
+
+@dataclass(frozen=True)
+class FeedbackMix:
+    """Which feedback types a method uses; amounts are equal shares of each type's maximum."""
+
+    preferences: bool = False
+    positive: bool = False
+    negative: bool = False
+
+    def __post_init__(self) -> None:
+        if not (self.preferences or self.positive or self.negative):
+            raise ValueError("a feedback mix needs at least one feedback type")
+
+    @property
+    def share(self) -> float:
+        """Fraction of each maximum given to every type used."""
+        return 1.0 / sum((self.preferences, self.positive, self.negative))
+
+
+@dataclass(frozen=True)
+class FeedbackAmounts:
+    """How much feedback one run gets over all its iterations."""
+
+    n_prefs: int
+    n_pos_demos: int
+    n_neg_demos: int
+
+    def __post_init__(self) -> None:
+        for name in ("n_prefs", "n_pos_demos", "n_neg_demos"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+
+
+@dataclass(frozen=True)
+class Method:
+    """One row of the paper's tables.
+
+    Attributes:
+        name: registry key, e.g. ``leopard-prefs-pos`` or ``deepirl-rlhf-e4``.
+        loss: loss family the reward model is trained with.
+        mix: feedback types it uses.
+        epochs: reward-model epochs per iteration, or None for the paper's dynamic stopping.
+        label: how the tables name it.
+    """
+
+    name: str
+    loss: LossFamily
+    mix: FeedbackMix
+    epochs: int | None
+    label: str
+
+    def __post_init__(self) -> None:
+        if self.epochs is not None and self.epochs < 1:
+            raise ValueError(f"epochs must be >= 1 or None (dynamic), got {self.epochs}")
+        if self.loss == "deepirl" and self.epochs is None:
+            # The MaxEnt loss is unbounded below, so "train to convergence" never stops.
+            raise ValueError("DeepIRL needs a fixed number of epochs per iteration")
+
+    @property
+    def epochs_label(self) -> str:
+        """The tables' "RM epochs per iter" column."""
+        return "Dynamic" if self.epochs is None else str(self.epochs)
+
+    def amounts(self, *, max_prefs: int, max_demos: int) -> FeedbackAmounts:
+        """Feedback amounts for an env whose single-type maxima are given.
+
+        Every type used gets at least one item, so a small maximum split three ways still
+        contributes.
+        """
+        if max_prefs < 1 or max_demos < 1:
+            raise ValueError(f"maxima must be >= 1, got prefs={max_prefs}, demos={max_demos}")
+        share = self.mix.share
+
+        def part(used: bool, maximum: int) -> int:
+            return max(1, round(share * maximum)) if used else 0
+
+        return FeedbackAmounts(
+            n_prefs=part(self.mix.preferences, max_prefs),
+            n_pos_demos=part(self.mix.positive, max_demos),
+            n_neg_demos=part(self.mix.negative, max_demos),
+        )
+
+
+PREFS = FeedbackMix(preferences=True)
+POS = FeedbackMix(positive=True)
+PREFS_POS = FeedbackMix(preferences=True, positive=True)
+POS_NEG = FeedbackMix(positive=True, negative=True)
+ALL = FeedbackMix(preferences=True, positive=True, negative=True)
+
+
+def _registry() -> dict[str, Method]:
+    methods = [
+        Method("leopard-prefs", "leopard", PREFS, None, "Preferences"),
+        Method("leopard-pos", "leopard", POS, None, "Positive demonstrations"),
+        Method("leopard-prefs-pos", "leopard", PREFS_POS, None, "Preferences and positive demos"),
+        Method("leopard-pos-neg", "leopard", POS_NEG, None, "Positive and negative demos"),
+        Method("leopard-all", "leopard", ALL, None, "Prefs, pos and neg demos"),
+        Method("rlhf", "rlhf", PREFS, None, "RLHF"),
+        Method("ailp", "ailp", PREFS_POS, None, "AILP"),
+        Method("ailp-pos", "ailp", POS, None, "AILP"),
+    ]
+    for epochs in EPOCH_SETTINGS:
+        methods += [
+            Method(f"deepirl-e{epochs}", "deepirl", POS, epochs, "DeepIRL"),
+            Method(
+                f"deepirl-rlhf-e{epochs}", "deepirl-rlhf", PREFS_POS, epochs, "DeepIRL then RLHF"
+            ),
+            Method(f"ailp-e{epochs}", "ailp", PREFS_POS, epochs, "AILP"),
+            Method(f"ailp-pos-e{epochs}", "ailp", POS, epochs, "AILP"),
+        ]
+    return {method.name: method for method in methods}
+
+
+METHODS: dict[str, Method] = _registry()
+
+
+def get_method(name: str) -> Method:
+    """Look a method up by name; an unknown name raises ValueError listing the known ones."""
+    try:
+        return METHODS[name]
+    except KeyError:
+        raise ValueError(f"unknown method {name!r}; known methods: {', '.join(METHODS)}") from None
+
+
+def parse_methods(spec: str) -> list[Method]:
+    """Parse a comma-separated ``--methods`` value, keeping order and dropping repeats."""
+    names = [part.strip() for part in spec.split(",") if part.strip()]
+    if not names:
+        raise ValueError("--methods needs at least one method name")
+    return [get_method(name) for name in dict.fromkeys(names)]
