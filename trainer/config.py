@@ -59,7 +59,11 @@ class RewardTrainingConfig:
         smoothness_weight: weight of the smoothness loss (App. B.1.3).
         split_demonstrations: use the CliffWalking split of the demonstration order.
         tolerance, patience: stop once the loss changed by less than ``tolerance`` times the
-            previous step's loss ``patience`` steps in a row (App. B.1.2).
+            previous loss ``patience`` times in a row (App. B.1.2).
+        convergence_window: the loss that rule watches is the mean minibatch loss over this
+            many consecutive steps (see `trainer.reward_training.ConvergenceRule`). The default
+            1 is the literal per-step reading; it usually stops after 4-12 steps. Windows of 16
+            train 64-144 steps, but scored worse on CliffWalking in our trials (README).
         max_epochs_smallest: hard cap in epochs of the smallest data source.
     """
 
@@ -75,6 +79,7 @@ class RewardTrainingConfig:
     split_demonstrations: bool = False
     tolerance: float = 0.1
     patience: int = 3
+    convergence_window: int = 1
     max_epochs_smallest: int = 256
 
     def __post_init__(self) -> None:
@@ -87,8 +92,8 @@ class RewardTrainingConfig:
         for name in ("batch_positive", "batch_negative", "batch_agent", "batch_preferences"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
-        if self.patience < 1 or self.max_epochs_smallest < 1:
-            raise ValueError("patience and max_epochs_smallest must be >= 1")
+        if self.patience < 1 or self.max_epochs_smallest < 1 or self.convergence_window < 1:
+            raise ValueError("patience, convergence_window and max_epochs_smallest must be >= 1")
 
 
 @dataclass(frozen=True)

@@ -40,20 +40,37 @@ class RewardTrainingResult:
 
 class ConvergenceRule:
     """Stop once the loss changed by at most ``tolerance`` x the previous loss, ``patience``
-    times in a row (App. B.1.2)."""
+    times in a row (App. B.1.2).
 
-    def __init__(self, *, tolerance: float = 0.1, patience: int = 3) -> None:
+    The paper states the rule per step but leaves open which "training loss" it watches. On
+    single minibatch losses (``window=1``, the literal reading and the default) a step that
+    moves the loss by less than 10% is common, so the rule often fires after ``patience + 1``
+    steps. With ``window > 1`` the watched loss is the mean minibatch loss over ``window``
+    consecutive steps (one value per window): the rule then asks whether a whole window of
+    training still changed the fit by 10%.
+    """
+
+    def __init__(self, *, tolerance: float = 0.1, patience: int = 3, window: int = 1) -> None:
+        if window < 1:
+            raise ValueError(f"window must be >= 1, got {window}")
         self.tolerance = tolerance
         self.patience = patience
+        self.window = window
         self._previous: float | None = None
         self._streak = 0
+        self._pending: list[float] = []
 
     def update(self, loss: float) -> bool:
         """Record a step's loss; True when training should stop."""
+        self._pending.append(loss)
+        if len(self._pending) < self.window:
+            return False
+        current = sum(self._pending) / len(self._pending)
+        self._pending = []
         if self._previous is not None:
-            small = abs(loss - self._previous) <= self.tolerance * abs(self._previous)
+            small = abs(current - self._previous) <= self.tolerance * abs(self._previous)
             self._streak = self._streak + 1 if small else 0
-        self._previous = loss
+        self._previous = current
         return self._streak >= self.patience
 
 
@@ -108,7 +125,9 @@ def train_reward_model(
     optimizer = optimizer or torch.optim.AdamW(
         model.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay
     )
-    rule = ConvergenceRule(tolerance=config.tolerance, patience=config.patience)
+    rule = ConvergenceRule(
+        tolerance=config.tolerance, patience=config.patience, window=config.convergence_window
+    )
     losses: list[float] = []
     for _ in range(cap):
         loss = loss_fn(model, sample_batch(dataset, config, rng))

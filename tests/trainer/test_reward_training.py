@@ -119,6 +119,26 @@ def test_convergence_rule_needs_three_small_changes_in_a_row() -> None:
     assert stops == [False, False, False, False, False, False, True]
 
 
+def test_windowed_convergence_rule_watches_window_means() -> None:
+    # Within a window the loss moves by 0.02 a step (the literal rule stops at step 4), but
+    # the means of windows of 4 steps fall 10.0 -> 7.5 -> 5.75 -> 5.5 -> 5.4 -> 5.35: the
+    # window changes are 25%, 23%, then 4.3%, 1.8%, 0.9%, so it stops after the 6th window.
+    rule = ConvergenceRule(tolerance=0.1, patience=3, window=4)
+    means = [10.0, 7.5, 5.75, 5.5, 5.4, 5.35]
+    losses = [m + d for m in means for d in (0.03, 0.01, -0.01, -0.03)]
+    stops = [rule.update(x) for x in losses]
+    assert stops.index(True) == 6 * 4 - 1
+    literal = ConvergenceRule(tolerance=0.1, patience=3)
+    assert [literal.update(x) for x in losses].index(True) == 3
+
+
+def test_convergence_window_must_be_positive() -> None:
+    with pytest.raises(ValueError, match="window must be >= 1"):
+        ConvergenceRule(window=0)
+    with pytest.raises(ValueError, match="convergence_window"):
+        RewardTrainingConfig(convergence_window=0)
+
+
 def test_hard_cap_is_256_epochs_of_the_smallest_source() -> None:
     rng = np.random.default_rng(3)
     agents = tuple(_walk(rng, steps=12) for _ in range(70))
