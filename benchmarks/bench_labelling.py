@@ -190,7 +190,7 @@ def main() -> None:
     parser.add_argument(
         "--open-seconds", type=float, default=60.0, help="open-loop phase (0: skip)"
     )
-    parser.add_argument("--queries", type=int, default=20_000, help="queries seeded in the pool")
+    parser.add_argument("--queries", type=int, default=60_000, help="queries seeded in the pool")
     args = parser.parse_args()
     with (
         tempfile.TemporaryDirectory() as directory,
