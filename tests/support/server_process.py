@@ -19,14 +19,12 @@ import signal
 import socket
 import subprocess
 import sys
-import time
 import uuid
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import httpx
 from sqlalchemy import create_engine, text
 from sqlalchemy.engine import make_url
 
@@ -34,6 +32,7 @@ from server.client import LeopardClient
 from server.db import Database
 from server.migrate import upgrade
 from server.tokens import create_token as _create_token
+from tests.support.processes import stop_process, wait_until_answering
 
 POSTGRES_VARIABLE = "LEOPARD_TEST_DATABASE_URL"
 ROLES = ("labeller", "trainer", "admin")
@@ -119,30 +118,15 @@ class ServerProcess:
         self.process = subprocess.Popen(
             command, env={**os.environ, **self.environment}, stdout=log, stderr=log
         )
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if self.process.poll() is not None:
-                raise RuntimeError(f"leopard server exited with {self.process.returncode}")
-            try:
-                if httpx.get(self.url + "/api/v1/health", timeout=1.0).status_code == 200:
-                    return
-            except httpx.TransportError:
-                pass
-            time.sleep(0.05)
-        self.stop()
-        raise RuntimeError(f"leopard server did not answer on {self.url} within {timeout} s")
+        wait_until_answering(
+            self.process, self.url + "/api/v1/health", name="leopard server", timeout=timeout
+        )
 
     def stop(self) -> None:
         """SIGTERM and wait (SIGKILL after 10 s)."""
-        if self.process is None:
-            return
-        self.process.terminate()
-        try:
-            self.process.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            self.process.kill()
-            self.process.wait()
-        self.process = None
+        if self.process is not None:
+            stop_process(self.process)
+            self.process = None
 
     def kill(self) -> None:
         """SIGKILL: no shutdown code runs."""

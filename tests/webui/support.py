@@ -6,7 +6,6 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -14,12 +13,12 @@ from pathlib import Path
 from typing import Any
 
 import gymnasium
-import httpx
 import numpy as np
 
 import trainer.envs
 from server.client import LeopardClient
 from server.schemas import EnvPublic
+from tests.support.processes import stop_process, wait_until_answering
 from tests.support.server_process import free_port
 
 CHROMIUM = "/usr/bin/chromium"
@@ -121,29 +120,12 @@ class UIProcess:
         environment = {**os.environ, "MUJOCO_GL": "egl"}
         environment.pop("LEOPARD_TOKEN", None)
         self.process = subprocess.Popen(command, stdout=out, stderr=out, env=environment)
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if self.process.poll() is not None:
-                raise RuntimeError(f"leopard ui exited with {self.process.returncode}")
-            try:
-                if httpx.get(self.url, timeout=1.0).status_code == 200:
-                    return
-            except httpx.TransportError:
-                pass
-            time.sleep(0.1)
-        self.stop()
-        raise RuntimeError(f"leopard ui did not answer on {self.url} within {timeout} s")
+        wait_until_answering(self.process, self.url, name="leopard ui", timeout=timeout)
 
     def stop(self) -> None:
-        if self.process is None:
-            return
-        self.process.terminate()
-        try:
-            self.process.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            self.process.kill()
-            self.process.wait()
-        self.process = None
+        if self.process is not None:
+            stop_process(self.process)
+            self.process = None
 
 
 @contextmanager
