@@ -19,6 +19,7 @@ import numpy as np
 
 # Registers the leopard ids and points MuJoCo at headless EGL before anything imports it.
 import trainer.envs  # noqa: F401
+from trainer.envs.render import draw_mujoco_states, fit_offscreen_buffer, mujoco_model
 
 MUJOCO_FAMILIES = ("HalfCheetah", "Ant")
 
@@ -58,11 +59,7 @@ class FastRenderer:
 
     def _model(self, env_id: str) -> Any:
         if env_id not in self._models:
-            import gymnasium
-
-            env = gymnasium.make(env_id)  # only for its compiled model
-            model = env.unwrapped.model  # type: ignore[attr-defined]
-            env.close()
+            model = mujoco_model(env_id)
             model.vis.quality.offsamples = 0  # no multisampling: costly in software GL
             self._models[env_id] = model
         return self._models[env_id]
@@ -73,9 +70,7 @@ class FastRenderer:
             import mujoco
 
             model = self._model(env_id)
-            # The off-screen buffer bounds the frame size; this model copy is ours to change.
-            model.vis.global_.offwidth = max(model.vis.global_.offwidth, width)
-            model.vis.global_.offheight = max(model.vis.global_.offheight, height)
+            fit_offscreen_buffer(model, width, height)
             self._renderers[key] = mujoco.Renderer(model, height=height, width=width)
         return self._renderers[key]
 
@@ -88,29 +83,5 @@ class FastRenderer:
         width: int,
         height: int,
     ) -> np.ndarray:
-        import mujoco
-
-        from trainer.envs.mujoco import TRACKING_CAMERA
-
-        for key in ("render_qpos", "render_qvel"):
-            if key not in arrays:
-                raise ValueError(f"the trajectory has no '{key}' array, needed to render it")
-        qpos, qvel = np.asarray(arrays["render_qpos"]), np.asarray(arrays["render_qvel"])
-        if start < 0 or length < 0 or start + length >= len(qpos):
-            raise ValueError(
-                f"fragment [{start}, {start + length}] lies outside the {len(qpos)} stored states"
-            )
         renderer = self._renderer(env_id, width, height)
-        model = self._model(env_id)
-        data = mujoco.MjData(model)
-        frames = np.empty((length + 1, height, width, 3), dtype=np.uint8)
-        for row, t in enumerate(range(start, start + length + 1)):
-            data.qpos[:] = qpos[t]
-            data.qvel[:] = qvel[t]
-            mujoco.mj_forward(model, data)  # kinematics of exactly this state
-            renderer.update_scene(data, camera=TRACKING_CAMERA)
-            # Shadows and reflections: most of a software-GL frame, little for the eye.
-            renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
-            renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
-            renderer.render(out=frames[row])
-        return frames
+        return draw_mujoco_states(self._model(env_id), renderer, arrays, start, length, plain=True)

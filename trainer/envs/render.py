@@ -8,6 +8,7 @@ draws the recorded cells. Kept simple and exact; callers add their own caching.
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
+from typing import Any
 
 import gymnasium
 import numpy as np
@@ -74,6 +75,65 @@ def _resize(frame: np.ndarray, width: int, height: int) -> np.ndarray:
     return np.asarray(image, dtype=np.uint8)
 
 
+def mujoco_model(env_id: str) -> Any:
+    """A freshly compiled MuJoCo model of a leopard MuJoCo env; the caller may change it."""
+    env = gymnasium.make(env_id)
+    try:
+        return env.unwrapped.model  # type: ignore[attr-defined]
+    finally:
+        env.close()
+
+
+def fit_offscreen_buffer(model: Any, width: int, height: int) -> None:
+    """The off-screen buffer bounds the frame size; grow it to ``width`` x ``height``."""
+    model.vis.global_.offwidth = max(model.vis.global_.offwidth, width)
+    model.vis.global_.offheight = max(model.vis.global_.offheight, height)
+
+
+def draw_mujoco_states(
+    model: Any,
+    renderer: Any,
+    arrays: Mapping[str, np.ndarray],
+    start: int,
+    length: int,
+    *,
+    plain: bool = False,
+) -> np.ndarray:
+    """Restore each recorded state and draw it from the tracking camera.
+
+    Args:
+        model: the env's compiled model (see `mujoco_model`).
+        renderer: a ``mujoco.Renderer`` of ``model``.
+        arrays: the trajectory, with ``render_qpos [T+1, nq]`` and ``render_qvel [T+1, nv]``.
+        start, length: the states ``start .. start + length`` are drawn.
+        plain: leave out shadows and reflections (most of a software-GL frame).
+
+    Returns:
+        ``[length + 1, renderer.height, renderer.width, 3]`` uint8 frames.
+    """
+    import mujoco
+
+    from trainer.envs.mujoco import TRACKING_CAMERA
+
+    qpos, qvel = _require(arrays, "render_qpos"), _require(arrays, "render_qvel")
+    if start < 0 or length < 0 or start + length >= len(qpos):
+        raise ValueError(
+            f"fragment [{start}, {start + length}] lies outside the {len(qpos)} stored states"
+        )
+    data = mujoco.MjData(model)
+    frames = np.empty((length + 1, renderer.height, renderer.width, 3), dtype=np.uint8)
+    for row, t in enumerate(range(start, start + length + 1)):
+        data.qpos[:] = qpos[t]
+        data.qvel[:] = qvel[t]
+        mujoco.mj_forward(model, data)  # kinematics of exactly this state
+        renderer.update_scene(data, camera=TRACKING_CAMERA)
+        if plain:
+            renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
+            renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+        renderer.render(out=frames[row])
+    return frames
+
+
 def _render_mujoco(
     env_id: str,
     arrays: Mapping[str, np.ndarray],
@@ -84,27 +144,10 @@ def _render_mujoco(
 ) -> Frames:
     import mujoco
 
-    from trainer.envs.mujoco import TRACKING_CAMERA
-
-    qpos, qvel = _require(arrays, "render_qpos"), _require(arrays, "render_qvel")
-    env = gymnasium.make(env_id)  # only for its compiled model
-    try:
-        model = env.unwrapped.model  # type: ignore[attr-defined]
-        # The off-screen buffer bounds the frame size; this model copy is ours to change.
-        model.vis.global_.offwidth = max(model.vis.global_.offwidth, width)
-        model.vis.global_.offheight = max(model.vis.global_.offheight, height)
-        data = mujoco.MjData(model)
-        frames = []
-        with mujoco.Renderer(model, height=height, width=width) as renderer:
-            for t in range(start, start + length + 1):
-                data.qpos[:] = qpos[t]
-                data.qvel[:] = qvel[t]
-                mujoco.mj_forward(model, data)  # kinematics of exactly this state
-                renderer.update_scene(data, camera=TRACKING_CAMERA)
-                frames.append(renderer.render().copy())
-        return frames
-    finally:
-        env.close()
+    model = mujoco_model(env_id)
+    fit_offscreen_buffer(model, width, height)
+    with mujoco.Renderer(model, height=height, width=width) as renderer:
+        return list(draw_mujoco_states(model, renderer, arrays, start, length))
 
 
 def _render_box2d(
