@@ -14,9 +14,11 @@ POLARITIES: tuple[Polarity, ...] = ("positive", "negative")
 
 
 def small_demo_config(polarity: Polarity) -> DemoConfig:
-    """Fewer agents than the table trains (2 rounds of 2 workers), with its training budget."""
+    """Fewer agents than the table trains (2 rounds of 2 workers), and a third of its training
+    budget for positive demonstrators: enough to reach the goal, not to approach the optimum."""
     n_agents = 4 if polarity == "positive" else 2
-    return DemoConfig.paper(CLIFF, polarity, n_agents=n_agents, n_selected=2, n_workers=2)
+    steps = {"training_steps": 40_000} if polarity == "positive" else {}
+    return DemoConfig.paper(CLIFF, polarity, n_agents=n_agents, n_selected=2, n_workers=2, **steps)
 
 
 @pytest.fixture(scope="session")

@@ -121,9 +121,12 @@ ENV_DEFAULTS: Mapping[str, EnvDefaults] = MappingProxyType(
                 algorithm="PPO",
                 zoo_env_id=None,
                 preference_reward="shaped",
-                # In trials, 2 of 3 seeds always reached the goal after 30k steps and the third
-                # had begun to; falling off the cliff is learnt far sooner.
-                demo_positive=DemoDefaults(4, 6, 40_000, CLIFF_WALKING_DEMO_AGENT),
+                # Positive demonstrators train until their latest attempts are near the optimum
+                # (about 1170): after 40k steps the selected agents scored 844-915 and the second
+                # demonstration returned 521, so agents soon beat the demonstrations and the
+                # order "demonstrations above the agent" pushed the goal's reward down. After
+                # 120k steps they score 1070-1139. Falling off the cliff is learnt far sooner.
+                demo_positive=DemoDefaults(4, 6, 120_000, CLIFF_WALKING_DEMO_AGENT),
                 demo_negative=DemoDefaults(8, 8, 10_000, CLIFF_WALKING_DEMO_AGENT),
             ),
             EnvDefaults(
