@@ -4,27 +4,12 @@ from __future__ import annotations
 
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 
-import trainer.envs  # noqa: F401  (registers the leopard envs)
+from tests.support.cliff_walks import DOWN, RIGHT, UP, scripted_walk
 from trainer.bench.methods import FeedbackAmounts
 from trainer.bench.runner import Job
-from trainer.types import DemonstrationSet, Ranking, Trajectory
-
-UP, RIGHT, DOWN = 0, 1, 2
-
-
-def _walk(actions: list[int]) -> Trajectory:
-    env = gym.make("leopard/CliffWalking-v0")
-    observation, _ = env.reset(seed=0)
-    observations, rewards = [observation], []
-    for action in actions:
-        observation, reward, _, _, _ = env.step(action)
-        observations.append(observation)
-        rewards.append(reward)
-    env.close()
-    return Trajectory(np.array(observations), np.array(actions), np.array(rewards))
+from trainer.types import DemonstrationSet, Ranking
 
 
 def cliff_demonstrations(env_id: str, amounts: FeedbackAmounts) -> DemonstrationSet:
@@ -36,9 +21,9 @@ def cliff_demonstrations(env_id: str, amounts: FeedbackAmounts) -> Demonstration
     positives = []
     for wait in range(max(amounts.n_pos_demos, 1)):
         path = [DOWN] * wait + [UP] + [RIGHT] * 11 + [DOWN]
-        positives.append(_walk(path + [DOWN] * (horizon - len(path))))
+        positives.append(scripted_walk(path + [DOWN] * (horizon - len(path))))
     negatives = [
-        _walk([UP, DOWN, RIGHT, *([RIGHT, UP, DOWN] * 83)][:horizon])
+        scripted_walk([UP, DOWN, RIGHT, *([RIGHT, UP, DOWN] * 83)][:horizon])
         for _ in range(amounts.n_neg_demos)
     ]
     order = np.argsort([-t.true_return for t in positives])

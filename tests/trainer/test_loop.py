@@ -2,37 +2,22 @@
 
 from __future__ import annotations
 
-import gymnasium as gym
 import numpy as np
 import pytest
 import torch
 
-import trainer.envs  # noqa: F401  (registers the leopard envs)
+from tests.support.cliff_walks import CLIFF, DOWN, RIGHT, UP, scripted_walk
 from trainer.config import LoopConfig, RewardTrainingConfig
 from trainer.loop import LeopardLoop, make_vec_env
 from trainer.rollout import collect_trajectories
 from trainer.synthetic import SyntheticFeedback, preference_rewards_for
-from trainer.types import DemonstrationSet, Trajectory
-
-CLIFF = "leopard/CliffWalking-v0"
-UP, RIGHT, DOWN = 0, 1, 2
-
-
-def _scripted(actions: list[int]) -> Trajectory:
-    env = gym.make(CLIFF)
-    observation, _ = env.reset(seed=0)
-    observations, rewards = [observation], []
-    for action in actions:
-        observation, reward, *_ = env.step(action)
-        observations.append(observation)
-        rewards.append(reward)
-    return Trajectory(np.array(observations), np.array(actions), np.array(rewards))
+from trainer.types import DemonstrationSet
 
 
 def _demonstrations() -> DemonstrationSet:
     # Along the cliff edge to the goal, then stay there by pushing against the bottom wall.
-    good = _scripted([UP] + [RIGHT] * 11 + [DOWN] * 238)
-    slower = _scripted([UP, UP] + [RIGHT] * 11 + [DOWN] * 237)
+    good = scripted_walk([UP] + [RIGHT] * 11 + [DOWN] * 238)
+    slower = scripted_walk([UP, UP] + [RIGHT] * 11 + [DOWN] * 237)
     assert good.true_return > slower.true_return > 1000
     return DemonstrationSet(positives=(good, slower))
 

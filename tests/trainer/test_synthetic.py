@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 
+from tests.support.cliff_walks import RIGHT, UP, scripted_walk
 from trainer.config import RewardTrainingConfig
 from trainer.dataset import FeedbackBatch, FeedbackDataset
 from trainer.envs.cliff_walking import trajectory_rewards
@@ -18,25 +19,12 @@ from trainer.synthetic import SyntheticFeedback, preference_rewards_for, true_re
 from trainer.teacher import Teacher
 from trainer.types import DemonstrationSet, Fragment, Trajectory
 
-UP, RIGHT = 0, 1
-
-
-def _cliff(actions: list[int]) -> Trajectory:
-    env = gym.make("leopard/CliffWalking-v0")
-    cell, _ = env.reset(seed=0)
-    cells, rewards = [cell], []
-    for action in actions:
-        cell, reward, *_ = env.step(action)
-        cells.append(cell)
-        rewards.append(reward)
-    return Trajectory(np.array(cells), np.array(actions), np.array(rewards))
-
 
 def test_rational_teacher_prefers_the_higher_shaped_return_on_cliff_walking() -> None:
     # Both walk without falling: the true reward (-1 per step) cannot tell them apart, the
     # shaped one prefers the walk that gets closer to the goal.
-    towards_goal = _cliff([UP] + [RIGHT] * 15)
-    stays_left = _cliff([UP] * 16)
+    towards_goal = scripted_walk([UP] + [RIGHT] * 15)
+    stays_left = scripted_walk([UP] * 16)
     assert towards_goal.true_return == stays_left.true_return
     source = SyntheticFeedback(
         rng=np.random.default_rng(0),
@@ -63,7 +51,7 @@ def test_paper_teacher_answers_with_sigmoid_frequency_and_skips_are_dropped() ->
 
 
 def test_demonstrations_are_handed_back_and_unknown_rewards_rejected() -> None:
-    demos = DemonstrationSet(positives=(_cliff([UP]),))
+    demos = DemonstrationSet(positives=(scripted_walk([UP]),))
     assert (
         SyntheticFeedback(rng=np.random.default_rng(0), demonstrations=demos).demonstrations()
         == demos
