@@ -121,12 +121,13 @@ ENV_DEFAULTS: Mapping[str, EnvDefaults] = MappingProxyType(
                 algorithm="PPO",
                 zoo_env_id=None,
                 preference_reward="shaped",
-                # Positive demonstrators train until their latest attempts are near the optimum
-                # (about 1170): after 40k steps the selected agents scored 844-915 and the second
-                # demonstration returned 521, so agents soon beat the demonstrations and the
-                # order "demonstrations above the agent" pushed the goal's reward down. After
-                # 120k steps they score 1070-1139. Falling off the cliff is learnt far sooner.
-                demo_positive=DemoDefaults(4, 6, 120_000, CLIFF_WALKING_DEMO_AGENT),
+                # Positive demonstrators train until their latest attempts are optimal: once an
+                # agent outscores a demonstration, "demonstrations above every agent trajectory"
+                # can only hold if the goal's reward goes down, and runs fell back to -250.
+                # After 40k steps the selected agents scored 844-915 (demonstrations of 1052 and
+                # 521), after 120k 1070-1139, after 300k all six 1164-1166 (every demonstration
+                # 1166). Falling off the cliff is learnt far sooner.
+                demo_positive=DemoDefaults(4, 6, 300_000, CLIFF_WALKING_DEMO_AGENT),
                 demo_negative=DemoDefaults(8, 8, 10_000, CLIFF_WALKING_DEMO_AGENT),
             ),
             EnvDefaults(
