@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
+from itertools import islice
 from typing import Literal
 
 import numpy as np
@@ -91,6 +93,31 @@ def has_relations(dataset: FeedbackDataset) -> bool:
     return related_demos or bool(dataset.strict_preferences)
 
 
+def gradient_steps(
+    model: RewardNet,
+    dataset: FeedbackDataset,
+    rng: np.random.Generator,
+    config: RewardTrainingConfig,
+    loss_factory: LossFactory,
+    optimizer: torch.optim.Optimizer | None,
+) -> Iterator[float]:
+    """AdamW steps on fresh batches of ``dataset``, yielding each step's loss; the caller decides
+    when to stop. The observation normaliser is first updated with the full trajectories."""
+    full = dataset.full_trajectories()
+    if full:
+        model.update_normalizer(np.concatenate([t.observations for t in full]))
+    loss_fn = loss_factory(dataset, config)
+    optimizer = optimizer or torch.optim.AdamW(
+        model.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay
+    )
+    while True:
+        loss = loss_fn(model, sample_batch(dataset, config, rng))
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        yield float(loss.detach())
+
+
 def train_reward_model(
     model: RewardNet,
     dataset: FeedbackDataset,
@@ -118,23 +145,12 @@ def train_reward_model(
     cap = max_steps(dataset, config)
     if cap == 0 or not has_relations(dataset):
         return RewardTrainingResult(losses=(), stop_reason="no_feedback", max_steps=0)
-    full = dataset.full_trajectories()
-    if full:
-        model.update_normalizer(np.concatenate([t.observations for t in full]))
-    loss_fn = loss_factory(dataset, config)
-    optimizer = optimizer or torch.optim.AdamW(
-        model.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay
-    )
     rule = ConvergenceRule(
         tolerance=config.tolerance, patience=config.patience, window=config.convergence_window
     )
     losses: list[float] = []
-    for _ in range(cap):
-        loss = loss_fn(model, sample_batch(dataset, config, rng))
-        optimizer.zero_grad()
-        loss.backward()
-        optimizer.step()
-        losses.append(float(loss.detach()))
-        if rule.update(losses[-1]):
+    for loss in islice(gradient_steps(model, dataset, rng, config, loss_factory, optimizer), cap):
+        losses.append(loss)
+        if rule.update(loss):
             return RewardTrainingResult(tuple(losses), "converged", cap)
     return RewardTrainingResult(tuple(losses), "max_epochs", cap)

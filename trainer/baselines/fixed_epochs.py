@@ -11,15 +11,16 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from itertools import islice
 
 import numpy as np
 import torch
 
 from trainer.config import RewardTrainingConfig
-from trainer.dataset import SOURCES, FeedbackDataset, batch_sizes, sample_batch
+from trainer.dataset import SOURCES, FeedbackDataset, batch_sizes
 from trainer.leopard_loss import LossFactory
 from trainer.reward_net import RewardNet
-from trainer.reward_training import RewardTrainingResult
+from trainer.reward_training import RewardTrainingResult, gradient_steps
 
 
 def steps_per_epoch(
@@ -68,18 +69,6 @@ def train_fixed_epochs(
     steps = epochs * steps_per_epoch(dataset, config, sources)
     if steps == 0:
         return RewardTrainingResult(losses=(), stop_reason="no_feedback", max_steps=0)
-    full = dataset.full_trajectories()
-    if full:
-        model.update_normalizer(np.concatenate([t.observations for t in full]))
-    loss_fn = loss_factory(dataset, config)
-    optimizer = optimizer or torch.optim.AdamW(
-        model.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay
-    )
-    losses = []
-    for _ in range(steps):
-        loss = loss_fn(model, sample_batch(dataset, config, rng))
-        optimizer.zero_grad()
-        loss.backward()
-        optimizer.step()
-        losses.append(float(loss.detach()))
-    return RewardTrainingResult(tuple(losses), "max_epochs", steps)
+    steps_taken = gradient_steps(model, dataset, rng, config, loss_factory, optimizer)
+    losses = tuple(islice(steps_taken, steps))
+    return RewardTrainingResult(losses, "max_epochs", steps)
