@@ -128,8 +128,10 @@ def test_theorem_1_bound_holds_after_fitting(instance, seed: int) -> None:
         return
     for order in partial:
         bound = -math.log(math.expm1(eps)) / order.beta
+        # A lone pair meets the bound with equality, so allow float rounding.
+        tolerance = 1e-9 * max(1.0, abs(bound))
         for low, high in order.pairs:
-            assert float(fitted[high] - fitted[low]) > bound
+            assert float(fitted[high] - fitted[low]) >= bound - tolerance
 
 
 def test_theorem_1_below_log_2_respects_every_order() -> None:
