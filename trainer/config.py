@@ -55,7 +55,9 @@ class RewardTrainingConfig:
         learning_rate, weight_decay: AdamW settings.
         batch_positive, batch_negative, batch_agent, batch_preferences: independent batch
             sizes per data source (demonstrations and agent trajectories are full trajectories).
-        beta_demonstrations, beta_preferences: rationality of each feedback type.
+        beta_demonstrations, beta_preferences: rationality of each feedback type (the
+            paper gives no values; CliffWalking's benchmark uses 0.1 for demonstrations, see
+            `trainer.envs.defaults.CLIFF_WALKING_REWARD_TRAINING`).
         smoothness_weight: weight of the smoothness loss (App. B.1.3).
         split_demonstrations: use the CliffWalking split of the demonstration order.
         tolerance, patience: stop once the loss changed by less than ``tolerance`` times the

@@ -112,6 +112,11 @@ def test_demonstration_methods_run_through_the_loop(tmp_path: Path) -> None:
     stats = results["deepirl-rlhf-e1"]["reward_model"]
     assert [s["stop_reason"] for s in stats] == ["max_epochs", "max_epochs"]
     assert results["leopard-prefs-pos"]["reward_model"][0]["stop_reason"] == "converged"
+    # Only the loss differs: every method records the same reward-training settings, with
+    # CliffWalking's split demonstration order (the paper's footnote).
+    settings = [result["reward_training"] for result in results.values()]
+    assert all(s == settings[0] for s in settings)
+    assert settings[0]["split_demonstrations"] is True
 
 
 def test_unknown_method_is_a_clear_cli_error(tmp_path: Path) -> None:

@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import pytest
 
+from trainer.bench.job import bench_reward_training
 from trainer.bench.methods import METHODS, get_method, parse_methods
 from trainer.bench.presets import get_preset, with_overrides
+from trainer.envs.defaults import ENV_IDS, env_defaults
 
 CLIFF = "leopard/CliffWalking-v0"
 
@@ -92,3 +96,10 @@ def test_budget_overrides_and_their_errors() -> None:
         with_overrides(budget, total_rollout_steps=1000)
     with pytest.raises(ValueError, match="no preset 'huge'"):
         get_preset(CLIFF, "huge")
+
+
+def test_every_envs_reward_training_overrides_are_config_fields() -> None:
+    for env_id in ENV_IDS:
+        overrides = env_defaults(env_id).reward_training_overrides
+        config = dataclasses.asdict(bench_reward_training(env_id))
+        assert {key: config[key] for key in overrides} == dict(overrides)

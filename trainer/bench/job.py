@@ -27,16 +27,13 @@ from trainer.bench.presets import Budget
 from trainer.bench.runner import Job
 from trainer.config import LoopConfig, RewardTrainingConfig
 from trainer.dataset import FeedbackDataset, restrict_ranking
+from trainer.envs.defaults import env_defaults
 from trainer.leopard_loss import LeopardLoss, LossFactory
 from trainer.loop import IterationReport, LeopardLoop, RewardTrainer
 from trainer.reward_net import RewardNet
 from trainer.reward_training import RewardTrainingResult, train_reward_model
 from trainer.synthetic import SyntheticFeedback, preference_rewards_for
 from trainer.types import DemonstrationSet, Polarity, Ranking, Trajectory
-
-# Paper footnote: on CliffWalking agent trajectories can be as bad as the negative
-# demonstrations, so the demonstration order is split in two there.
-SPLIT_DEMONSTRATION_ENVS = frozenset({"leopard/CliffWalking-v0"})
 
 # (loss, data sources its "epoch" counts) per single-loss family.
 _LOSSES: dict[str, tuple[LossFactory, tuple[str, ...]]] = {
@@ -115,6 +112,12 @@ def _iteration_stats(report: IterationReport) -> dict[str, Any]:
     }
 
 
+def bench_reward_training(env_id: str) -> RewardTrainingConfig:
+    """The reward-training settings every method of ``env_id`` shares: the defaults with the
+    env's own overrides (`EnvDefaults.reward_training_overrides`)."""
+    return RewardTrainingConfig(**env_defaults(env_id).reward_training_overrides)
+
+
 def run_job_with(job: Job, demonstrations: DemonstrationProvider) -> dict[str, Any]:
     """Run Algorithm 1 for one job, taking demonstrations from ``demonstrations``.
 
@@ -128,9 +131,7 @@ def run_job_with(job: Job, demonstrations: DemonstrationProvider) -> dict[str, A
     method = get_method(job.method)
     budget = job.budget
     amounts = method.amounts(max_prefs=budget.max_prefs, max_demos=budget.max_demos)
-    training_config = RewardTrainingConfig(
-        split_demonstrations=job.env_id in SPLIT_DEMONSTRATION_ENVS
-    )
+    training_config = bench_reward_training(job.env_id)
     config = LoopConfig(
         env_id=job.env_id,
         total_rollout_steps=budget.total_rollout_steps,
@@ -162,6 +163,7 @@ def run_job_with(job: Job, demonstrations: DemonstrationProvider) -> dict[str, A
         "returns": returns,
         "reward_model": [_iteration_stats(r) for r in reports],
         "feedback": dataclasses.asdict(amounts),
+        "reward_training": dataclasses.asdict(training_config),
     }
 
 

@@ -51,6 +51,8 @@ class EnvDefaults:
             the zoo has none for this env, so its algorithm defaults apply).
         agent_overrides: hyperparameters that differ from the zoo's (the paper's LunarLander
             entropy bonus).
+        reward_training_overrides: `trainer.config.RewardTrainingConfig` settings that differ
+            from its defaults for this env (CliffWalking's split demonstration order).
         preference_reward: ground truth the oracle compares fragments by: the true reward, or
             CliffWalking's shaped ``info["shaped_reward"]``.
         n_iterations: iterations of Algorithm 1.
@@ -68,6 +70,7 @@ class EnvDefaults:
     demo_positive: DemoDefaults
     demo_negative: DemoDefaults
     agent_overrides: Mapping[str, Any] = field(default_factory=dict)
+    reward_training_overrides: Mapping[str, Any] = field(default_factory=dict)
     preference_reward: Literal["true", "shaped"] = "true"
     n_iterations: int = 8
     n_seeds: int = 16
@@ -107,6 +110,17 @@ CLIFF_WALKING_DEMO_AGENT: Mapping[str, Any] = {
     "policy_kwargs": {"net_arch": []},
     "learning_rate": 3e-3,
 }
+# The paper's footnote: agent trajectories can be as bad as the negative demonstrations, so the
+# demonstration order is split in two. beta 0.1 (ours; the paper gives no value): a whole
+# 250-step demonstration outscores a stuck agent by 20+ nats at beta 1 once the goal is a few
+# hundredths per step above the rest, the demonstration loss goes flat, and the agent stays in
+# a safe corner. At beta 0.1 the order keeps pushing the agent's own cells down. On the 3-iteration
+# check of 5 seeds that were stuck at beta 1 (preferences + positive demos, positive + negative),
+# all 5 reached the goal.
+CLIFF_WALKING_REWARD_TRAINING: Mapping[str, Any] = {
+    "split_demonstrations": True,
+    "beta_demonstrations": 0.1,
+}
 _ZOO_STEPS = 1_000_000  # rl_zoo3's n_timesteps for PPO on LunarLander-v3, SAC on MuJoCo
 
 ENV_DEFAULTS: Mapping[str, EnvDefaults] = MappingProxyType(
@@ -121,6 +135,7 @@ ENV_DEFAULTS: Mapping[str, EnvDefaults] = MappingProxyType(
                 algorithm="PPO",
                 zoo_env_id=None,
                 preference_reward="shaped",
+                reward_training_overrides=CLIFF_WALKING_REWARD_TRAINING,
                 # Positive demonstrators train until their latest attempts are optimal: once an
                 # agent outscores a demonstration, "demonstrations above every agent trajectory"
                 # can only hold if the goal's reward goes down, and runs fell back to -250.
