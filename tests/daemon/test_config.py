@@ -72,6 +72,16 @@ def test_precedence_defaults_then_file_then_flags(tmp_path: Path) -> None:
     assert config.rollout_steps == DaemonConfig().rollout_steps
 
 
+def test_a_default_table_is_merged_key_by_key_with_the_files(tmp_path: Path) -> None:
+    path = write(tmp_path, "c.toml", "[reward_training]\nlearning_rate = 0.001\n")
+    defaults = {"reward_training": {"split_demonstrations": True, "beta_demonstrations": 0.1}}
+    config = load_config(path, defaults=defaults).reward_training
+    assert (config.learning_rate, config.split_demonstrations) == (0.001, True)
+    assert config.beta_demonstrations == 0.1
+    override = write(tmp_path, "d.toml", "[reward_training]\nbeta_demonstrations = 2.0\n")
+    assert load_config(override, defaults=defaults).reward_training.beta_demonstrations == 2.0
+
+
 @pytest.mark.parametrize(
     ("text", "message"),
     [

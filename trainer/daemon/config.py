@@ -216,7 +216,8 @@ def load_config(
 
     Args:
         path: the config file, or None.
-        defaults: per-env defaults (top-level keys only), lowest precedence.
+        defaults: per-env defaults, lowest precedence; a table here (``reward_training``) is
+            merged key by key with the file's table of that name.
         overrides: flags given on the command line (None values are ignored); ``min_answers``,
             ``wait_mode``, ``interval_seconds`` and ``poll_seconds`` go into ``[wait]``.
 
@@ -226,7 +227,10 @@ def load_config(
     values: dict[str, Any] = dict(defaults or {})
     where = "defaults"
     if path is not None:
-        values.update(read_config_file(path))
+        for key, value in read_config_file(path).items():
+            default = values.get(key)
+            both_tables = isinstance(default, Mapping) and isinstance(value, Mapping)
+            values[key] = {**default, **value} if both_tables else value
         where = f"config file {path}"
     wait = values.get("wait", {})
     if not isinstance(wait, Mapping):
