@@ -86,6 +86,14 @@ def test_bench_runs_every_job_and_tables_them_from_the_job_files(tmp_path: Path)
         assert f"(`{method}`) | Dynamic | {outliers} of 2" in table
         lines = [line.replace("**", "") for line in table.splitlines()]  # bold marks the best
         assert f"| {label} | Dynamic | {cell} |" in lines, (cell, table)
+    # Each seed's final return, read from its own job file.
+    for method in ("leopard-prefs", "rlhf"):
+        runs = sorted((r["seed"], r["returns"]) for r in results if r["method"] == method)
+        cells = [
+            f"{seed}: [{sig3(run[-1])}]" if min(run[1:]) < -3000 else f"{seed}: {sig3(run[-1])}"
+            for seed, run in runs
+        ]
+        assert f"| `{method}` | {', '.join(cells)} |" in table.splitlines()
     rows = (out / "results.csv").read_text().splitlines()
     assert len(rows) == 1 + 4 * (budget.n_iterations + 1)
     assert (out / "CliffWalking-v0_prefs.png").stat().st_size > 1000

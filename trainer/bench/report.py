@@ -1,4 +1,5 @@
-"""Tables from per-job JSON files: results.csv and table.md in the paper's layouts.
+"""Tables from per-job JSON files: results.csv and table.md in the paper's layouts, then
+each seed's final return.
 
 Every number is recomputed from the job files (``trainer.bench.runner.load_results``), so the
 table of a sweep spread over several sittings is always the table of everything finished.
@@ -253,6 +254,32 @@ def table_markdown(summaries: Mapping[tuple[str, str], Summary]) -> str:
     return "\n".join(out).rstrip() + "\n"
 
 
+def per_seed_markdown(results: Iterable[Mapping[str, Any]]) -> str:
+    """Each run's final return by seed (outliers in brackets), method rows in registry order.
+
+    Means hide bimodal outcomes (on CliffWalking a run either finds the goal or stays near
+    -250); this section shows them.
+    """
+    by_run: dict[tuple[str, str], dict[int, Mapping[str, Any]]] = {}
+    for result in results:
+        by_run.setdefault((result["env_id"], result["method"]), {})[int(result["seed"])] = result
+    order = {name: index for index, name in enumerate(METHODS)}
+    out = ["## Final return of each seed", "", "`seed: return`; outliers in brackets.", ""]
+    for env in sorted({env for env, _ in by_run}):
+        out += [f"### {_env_title(env)}", "", "| Method | Final return by seed |", "|---|---|"]
+        methods = sorted((m for e, m in by_run if e == env), key=lambda m: order.get(m, len(order)))
+        for method in methods:
+            runs = by_run[env, method]
+            cells = []
+            for seed in sorted(runs):
+                value = sig3(float(runs[seed]["returns"][-1]))
+                outlier = is_outlier(env, runs[seed]["returns"])
+                cells.append(f"{seed}: [{value}]" if outlier else f"{seed}: {value}")
+            out.append(f"| `{method}` | {', '.join(cells)} |")
+        out.append("")
+    return "\n".join(out).rstrip() + "\n"
+
+
 def write_report(results: Sequence[Mapping[str, Any]], out_dir: Path) -> dict[str, Path]:
     """Write results.csv and table.md into ``out_dir``; returns their paths."""
     if not results:
@@ -260,5 +287,5 @@ def write_report(results: Sequence[Mapping[str, Any]], out_dir: Path) -> dict[st
     summaries = summarise(results)
     paths = {"csv": out_dir / "results.csv", "table": out_dir / "table.md"}
     write_csv(results, paths["csv"])
-    paths["table"].write_text(table_markdown(summaries))
+    paths["table"].write_text(table_markdown(summaries) + "\n" + per_seed_markdown(results))
     return paths
