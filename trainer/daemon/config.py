@@ -229,8 +229,9 @@ def load_config(
     if path is not None:
         for key, value in read_config_file(path).items():
             default = values.get(key)
-            both_tables = isinstance(default, Mapping) and isinstance(value, Mapping)
-            values[key] = {**default, **value} if both_tables else value
+            if isinstance(default, Mapping) and isinstance(value, Mapping):
+                value = {**default, **value}
+            values[key] = value
         where = f"config file {path}"
     wait = values.get("wait", {})
     if not isinstance(wait, Mapping):
