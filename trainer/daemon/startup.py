@@ -100,7 +100,7 @@ def prepare(options: DaemonOptions, stop: threading.Event) -> Prepared:
             "iterations": defaults.n_iterations,
             "rollout_steps": defaults.total_rollout_steps,
             "fragment_length": defaults.fragment_length,
-            # CliffWalking's split demonstration order, as in the benchmark.
+            # The env's own reward-training settings, as in the benchmark.
             "reward_training": dict(defaults.reward_training_overrides),
         },
         overrides=options.overrides,

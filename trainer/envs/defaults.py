@@ -52,7 +52,8 @@ class EnvDefaults:
         agent_overrides: hyperparameters that differ from the zoo's (the paper's LunarLander
             entropy bonus).
         reward_training_overrides: `trainer.config.RewardTrainingConfig` settings that differ
-            from its defaults for this env (CliffWalking's split demonstration order).
+            from its defaults for this env (CliffWalking's split demonstration order and
+            demonstration beta).
         preference_reward: ground truth the oracle compares fragments by: the true reward, or
             CliffWalking's shaped ``info["shaped_reward"]``.
         n_iterations: iterations of Algorithm 1.
@@ -111,12 +112,11 @@ CLIFF_WALKING_DEMO_AGENT: Mapping[str, Any] = {
     "learning_rate": 3e-3,
 }
 # The paper's footnote: agent trajectories can be as bad as the negative demonstrations, so the
-# demonstration order is split in two. beta 0.1 (ours; the paper gives no value): a whole
-# 250-step demonstration outscores a stuck agent by 20+ nats at beta 1 once the goal is a few
-# hundredths per step above the rest, the demonstration loss goes flat, and the agent stays in
-# a safe corner. At beta 0.1 the order keeps pushing the agent's own cells down. On the 3-iteration
-# check of 5 seeds that were stuck at beta 1 (preferences + positive demos, positive + negative),
-# all 5 reached the goal.
+# demonstration order is split in two. beta 0.1 (ours; the paper gives no value): at beta 1 a
+# 250-step demonstration outscores an agent stuck in a safe corner by ~25 nats once the goal is
+# ~0.1 per step above the corner, the demonstration loss goes flat, and the agent never finds the
+# goal. At 0.1 the order keeps pushing the agent's own cells down: in a 3-iteration check, 4 of 4
+# runs stuck at beta 1 reached the goal (docs/results/cliffwalking/NOTES.md).
 CLIFF_WALKING_REWARD_TRAINING: Mapping[str, Any] = {
     "split_demonstrations": True,
     "beta_demonstrations": 0.1,
