@@ -144,3 +144,50 @@ def test_unknown_method_is_a_clear_cli_error(tmp_path: Path) -> None:
     assert done.returncode == 2
     assert "unknown method 'leopard-everything'" in done.stderr
     assert not (tmp_path / "jobs").exists()
+
+
+def test_true_reward_reference_shares_the_random_rollouts_and_takes_no_feedback(
+    tmp_path: Path,
+) -> None:
+    budget = get_preset(ENV, "smoke").budget
+    jobs = make_jobs(ENV, ["true-reward", "leopard-prefs"], 1, budget)
+    run_jobs(jobs, tmp_path, job_fn=scripted_job, progress=False)
+    results = {r["method"]: r for r in load_results(tmp_path)}
+    reference, leopard = results["true-reward"], results["leopard-prefs"]
+    assert len(reference["returns"]) == budget.n_iterations + 1
+    assert all(np.isfinite(reference["returns"]))
+    # Iteration 0 is the same random rollouts for every method of a seed.
+    assert reference["returns"][0] == leopard["returns"][0]
+    assert reference["returns"][1:] != leopard["returns"][1:]
+    assert reference["reward_model"] == [] and reference["reward_training"] is None
+    assert reference["feedback"] == {"n_prefs": 0, "n_pos_demos": 0, "n_neg_demos": 0}
+
+
+def test_reward_training_overrides_reach_the_job_and_its_file(tmp_path: Path) -> None:
+    budget = get_preset(ENV, "smoke").budget
+    beta = (("beta_demonstrations", 0.5),)
+    jobs = make_jobs(ENV, ["leopard-pos"], 1, budget, reward_training=beta)
+    run_jobs(jobs, tmp_path, job_fn=scripted_job, progress=False)
+    (result,) = load_results(tmp_path)
+    assert result["reward_training_overrides"] == {"beta_demonstrations": 0.5}
+    assert result["reward_training"]["beta_demonstrations"] == 0.5
+    assert result["reward_training"]["split_demonstrations"] is True  # the env's own stays
+
+
+def test_bad_reward_training_override_is_a_clear_cli_error(tmp_path: Path) -> None:
+    command = [
+        sys.executable,
+        "-m",
+        "leopard.cli",
+        "bench",
+        "--env",
+        ENV,
+        "--reward-training",
+        "beta_demonstrations=-1",
+        "--out",
+        str(tmp_path),
+    ]
+    done = subprocess.run(command, capture_output=True, text=True, timeout=120, check=False)
+    assert done.returncode == 2
+    assert "beta_demonstrations must be a positive finite number, got -1.0" in done.stderr
+    assert not (tmp_path / "jobs").exists()

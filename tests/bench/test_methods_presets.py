@@ -6,9 +6,21 @@ import dataclasses
 
 import pytest
 
-from trainer.bench.job import bench_reward_training
-from trainer.bench.methods import METHODS, get_method, parse_methods
-from trainer.bench.presets import get_preset, with_overrides
+from trainer.bench.methods import (
+    METHODS,
+    NO_FEEDBACK,
+    PREFS,
+    FeedbackAmounts,
+    Method,
+    get_method,
+    parse_methods,
+)
+from trainer.bench.presets import (
+    bench_reward_training,
+    get_preset,
+    parse_reward_training,
+    with_overrides,
+)
 from trainer.envs.defaults import ENV_IDS, env_defaults
 
 CLIFF = "leopard/CliffWalking-v0"
@@ -103,3 +115,39 @@ def test_every_envs_reward_training_overrides_are_config_fields() -> None:
         overrides = env_defaults(env_id).reward_training_overrides
         config = dataclasses.asdict(bench_reward_training(env_id))
         assert {key: config[key] for key in overrides} == dict(overrides)
+
+
+def test_reward_training_overrides_are_typed_and_validated() -> None:
+    parsed = parse_reward_training(
+        ["beta_demonstrations=1", "patience = 5", "split_demonstrations=false", "patience=6"]
+    )
+    assert parsed == (
+        ("beta_demonstrations", 1.0),
+        ("patience", 6),
+        ("split_demonstrations", False),
+    )
+    assert isinstance(parsed[0][1], float)
+    config = bench_reward_training(CLIFF, **dict(parsed))
+    assert (config.beta_demonstrations, config.split_demonstrations) == (1.0, False)
+    # Without overrides the env's own settings stand (CliffWalking: beta 0.1).
+    assert bench_reward_training(CLIFF).beta_demonstrations == 0.1
+    with pytest.raises(ValueError, match="KEY=VALUE, got 'beta'"):
+        parse_reward_training(["beta"])
+    with pytest.raises(ValueError, match="unknown reward-training setting 'beta'"):
+        parse_reward_training(["beta=1"])
+    with pytest.raises(ValueError, match="patience takes an integer, got 'many'"):
+        parse_reward_training(["patience=many"])
+    with pytest.raises(ValueError, match="split_demonstrations takes true or false"):
+        parse_reward_training(["split_demonstrations=maybe"])
+    with pytest.raises(ValueError, match="beta_demonstrations must be a positive"):
+        bench_reward_training(CLIFF, **dict(parse_reward_training(["beta_demonstrations=0"])))
+
+
+def test_only_the_true_reward_reference_takes_no_feedback() -> None:
+    reference = get_method("true-reward")
+    assert reference.amounts(max_prefs=128, max_demos=4) == FeedbackAmounts(0, 0, 0)
+    assert reference.epochs_label == "no reward model"
+    with pytest.raises(ValueError, match="needs at least one feedback type"):
+        Method("leopard-nothing", "leopard", NO_FEEDBACK, None, "Nothing")
+    with pytest.raises(ValueError, match="RL on the true reward takes none"):
+        Method("true-reward-prefs", "true-reward", PREFS, None, "Cheating")

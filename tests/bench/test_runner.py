@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 from pathlib import Path
@@ -12,7 +13,7 @@ import ray
 from tests.bench.tiny_job import MARKER_DIR_ENV, tiny_job
 from trainer.bench.presets import get_preset
 from trainer.bench.report import summarise, table_markdown, write_report
-from trainer.bench.runner import Job, load_results, make_jobs, run_jobs
+from trainer.bench.runner import Job, load_results, make_jobs, pending_jobs, run_jobs
 
 ENV = "leopard/CliffWalking-v0"
 BUDGET = get_preset(ENV, "smoke").budget
@@ -132,3 +133,39 @@ def test_bad_sweeps_fail_with_clear_errors(tmp_path: Path) -> None:
         run_jobs([], tmp_path, job_fn=tiny_job, workers=0)
     with pytest.raises(ValueError, match="no finished jobs"):
         write_report([], tmp_path)
+
+
+def test_a_finished_job_with_other_settings_stops_the_sweep(tmp_path: Path, markers: Path) -> None:
+    run_jobs(make_jobs(ENV, ["leopard-pos"], 2, BUDGET), tmp_path, job_fn=tiny_job, progress=False)
+    path = tmp_path / "jobs/leopard-pos/seed0.json"
+    finished = json.loads(path.read_text())
+    finished["reward_training"] = {"beta_demonstrations": 0.1}
+    path.write_text(json.dumps(finished))
+    for marker in markers.iterdir():
+        marker.unlink()
+
+    longer = dataclasses.replace(BUDGET, n_iterations=BUDGET.n_iterations + 1)
+    with pytest.raises(ValueError, match=r"seed0.json ran with other settings \(budget"):
+        run_jobs(make_jobs(ENV, ["leopard-pos"], 3, longer), tmp_path, job_fn=tiny_job)
+    beta_one = (("beta_demonstrations", 1.0),)
+    with pytest.raises(ValueError, match=r"beta_demonstrations=0\.1, this sweep's 1\.0"):
+        pending_jobs(make_jobs(ENV, ["leopard-pos"], 3, BUDGET, reward_training=beta_one), tmp_path)
+    assert not any(markers.iterdir())  # nothing ran
+    # The value it ran with, or a setting it does not record, resumes as usual.
+    same = make_jobs(
+        ENV, ["leopard-pos"], 3, BUDGET, reward_training=(("beta_demonstrations", 0.1),)
+    )
+    assert [job.seed for job in pending_jobs(same, tmp_path)] == [2]
+    other = make_jobs(ENV, ["leopard-pos"], 2, BUDGET, reward_training=(("patience", 5),))
+    assert pending_jobs(other, tmp_path) == []
+
+
+def test_the_true_reward_reference_gets_its_own_unbolded_section(tmp_path: Path) -> None:
+    jobs = make_jobs(ENV, ["true-reward", "leopard-pos", "deepirl-e2"], 1, BUDGET)
+    run_jobs(jobs, tmp_path, job_fn=tiny_job, progress=False)
+    table = write_report(load_results(tmp_path), tmp_path)["table"].read_text()
+    reference, rest = table.split("## LEOPARD against baselines")
+    assert "## Reference: RL on the true reward" in reference
+    assert "| RL on the true reward | no reward model | 20.0 ± 0 (n=1) |" in reference
+    assert "true reward" not in rest.split("## Outliers")[0]  # not a row of Tables 2-3
+    assert "| DeepIRL | 2 | **1020** ± 0 (n=1) |" in rest  # the best of two rows is bold

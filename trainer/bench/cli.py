@@ -51,6 +51,15 @@ def register(subparsers: Any) -> None:
     budget.add_argument("--max-demos", dest="max_demos", type=int)
     budget.add_argument("--fragment-length", dest="fragment_length", type=int)
     parser.add_argument(
+        "--reward-training",
+        metavar="KEY=VALUE",
+        action="append",
+        default=[],
+        help="override one of the env's reward-training settings (trainer.config."
+        "RewardTrainingConfig), e.g. beta_demonstrations=1; repeatable. Finished jobs in --out "
+        "that ran with another value stop the sweep",
+    )
+    parser.add_argument(
         "--report-only",
         action="store_true",
         help="only rebuild the tables and figures from finished jobs",
@@ -61,8 +70,13 @@ def register(subparsers: Any) -> None:
 
 def _run(args: argparse.Namespace) -> int:
     from trainer.bench.methods import parse_methods
-    from trainer.bench.presets import get_preset, with_overrides
-    from trainer.bench.runner import load_results, make_jobs, run_jobs
+    from trainer.bench.presets import (
+        bench_reward_training,
+        get_preset,
+        parse_reward_training,
+        with_overrides,
+    )
+    from trainer.bench.runner import load_results, make_jobs, pending_jobs, run_jobs
 
     out: Path = args.out.resolve()
     failed: list[Path] = []
@@ -78,10 +92,18 @@ def _run(args: argparse.Namespace) -> int:
                 fragment_length=args.fragment_length,
             )
             methods = [m.name for m in parse_methods(args.methods)]
+            reward_training = parse_reward_training(args.reward_training)
+            bench_reward_training(args.env, **dict(reward_training))  # rejects bad values now
             demos_dir = args.demos or out / "demos"
             jobs = make_jobs(
-                args.env, methods, args.seeds or preset.seeds, budget, demos_dir=str(demos_dir)
+                args.env,
+                methods,
+                args.seeds or preset.seeds,
+                budget,
+                demos_dir=str(demos_dir),
+                reward_training=reward_training,
             )
+            pending_jobs(jobs, out)  # settings conflicts, before any demonstrator trains
         except ValueError as error:
             print(f"leopard bench: {error}", file=sys.stderr)
             return 2

@@ -2,7 +2,8 @@
 
 Solid lines are smoothed means (centred moving average), dashed lines the raw means, as in
 the paper's Figures 2-3 and their appendix breakdowns. One PNG per (env, figure group); a group
-whose methods have no results is not drawn.
+whose methods have no results is not drawn. When the sweep has the true-reward reference, every
+figure shows it as a grey dotted line.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from trainer.bench.methods import EPOCH_SETTINGS, METHODS
-from trainer.bench.report import MIX_METHODS, Summary
+from trainer.bench.report import MIX_METHODS, REFERENCE_METHOD, Summary
 
 SMOOTHING = 1  # half-width, in iterations, of the centred moving average
 
@@ -106,9 +107,21 @@ def plot_group(
     *,
     title: str,
     pick_best: bool = False,
+    reference: Summary | None = None,
 ) -> None:
-    """Draw one figure of several methods' per-iteration curves and save it as a PNG."""
+    """Draw one figure of several methods' per-iteration curves and save it as a PNG.
+
+    ``reference`` (RL on the true reward) is drawn raw, as a grey dotted line without a band.
+    """
     fig, ax = plt.subplots(figsize=(6.0, 4.0), dpi=110)
+    if reference is not None:
+        ax.plot(
+            np.arange(len(reference.curve_mean)),
+            reference.curve_mean,
+            color="grey",
+            linestyle=":",
+            label=METHODS[REFERENCE_METHOD].label,
+        )
     for index, name in enumerate(names):
         summary = summaries[name]
         mean = np.asarray(summary.curve_mean)
@@ -140,6 +153,13 @@ def write_figures(summaries: Mapping[tuple[str, str], Summary], out_dir: Path) -
             if not names:
                 continue
             path = out_dir / f"{env_name}_{stem}.png"
-            plot_group(names, by_method, path, title=f"{env_name}: {title}", pick_best=pick_best)
+            plot_group(
+                names,
+                by_method,
+                path,
+                title=f"{env_name}: {title}",
+                pick_best=pick_best,
+                reference=by_method.get(REFERENCE_METHOD),
+            )
             written.append(path)
     return written

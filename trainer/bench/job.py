@@ -23,11 +23,11 @@ from trainer.baselines.deep_irl import MaxEntIrlLoss
 from trainer.baselines.fixed_epochs import train_fixed_epochs
 from trainer.baselines.schedule import deepirl_then_rlhf_phase
 from trainer.bench.methods import FeedbackAmounts, LossFamily, Method, get_method
-from trainer.bench.presets import Budget
+from trainer.bench.presets import Budget, bench_reward_training
+from trainer.bench.reference import run_true_reward_job
 from trainer.bench.runner import Job
 from trainer.config import LoopConfig, RewardTrainingConfig
 from trainer.dataset import FeedbackDataset, restrict_ranking
-from trainer.envs.defaults import env_defaults
 from trainer.leopard_loss import LeopardLoss, LossFactory
 from trainer.loop import IterationReport, LeopardLoop, RewardTrainer
 from trainer.reward_net import RewardNet
@@ -112,12 +112,6 @@ def _iteration_stats(report: IterationReport) -> dict[str, Any]:
     }
 
 
-def bench_reward_training(env_id: str) -> RewardTrainingConfig:
-    """The reward-training settings every method of ``env_id`` shares: the defaults with the
-    env's own overrides (`EnvDefaults.reward_training_overrides`)."""
-    return RewardTrainingConfig(**env_defaults(env_id).reward_training_overrides)
-
-
 def run_job_with(job: Job, demonstrations: DemonstrationProvider) -> dict[str, Any]:
     """Run Algorithm 1 for one job, taking demonstrations from ``demonstrations``.
 
@@ -129,9 +123,11 @@ def run_job_with(job: Job, demonstrations: DemonstrationProvider) -> dict[str, A
     torch.set_num_threads(1)  # one job per core; torch's own threads would oversubscribe
     torch.manual_seed(job.seed)
     method = get_method(job.method)
+    if method.loss == "true-reward":
+        return run_true_reward_job(job)
     budget = job.budget
     amounts = method.amounts(max_prefs=budget.max_prefs, max_demos=budget.max_demos)
-    training_config = bench_reward_training(job.env_id)
+    training_config = bench_reward_training(job.env_id, **dict(job.reward_training))
     config = LoopConfig(
         env_id=job.env_id,
         total_rollout_steps=budget.total_rollout_steps,

@@ -5,6 +5,9 @@ of preferences and of demonstrations, the amounts with which LEOPARD "performs m
 on a single feedback type; a method using several types gets an equal share of each maximum
 (50/50 for two types, a third each for three). Negative demonstrations share the positive
 maximum, which the paper does not state separately.
+
+One row is not a method of the paper: ``true-reward`` trains the same agent on the env's own
+reward with no feedback (`trainer.bench.reference`), the reference the others are read against.
 """
 
 from __future__ import annotations
@@ -12,7 +15,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
-LossFamily = Literal["leopard", "rlhf", "deepirl", "deepirl-rlhf", "ailp"]
+# "true-reward": no reward model at all, the agent learns from the env's reward.
+LossFamily = Literal["leopard", "rlhf", "deepirl", "deepirl-rlhf", "ailp", "true-reward"]
 EPOCH_SETTINGS: tuple[int, ...] = (1, 2, 4, 8)
 
 
@@ -24,14 +28,14 @@ class FeedbackMix:
     positive: bool = False
     negative: bool = False
 
-    def __post_init__(self) -> None:
-        if not (self.preferences or self.positive or self.negative):
-            raise ValueError("a feedback mix needs at least one feedback type")
+    @property
+    def n_types(self) -> int:
+        return sum((self.preferences, self.positive, self.negative))
 
     @property
     def share(self) -> float:
-        """Fraction of each maximum given to every type used."""
-        return 1.0 / sum((self.preferences, self.positive, self.negative))
+        """Fraction of each maximum given to every type used (0 for no feedback)."""
+        return 1.0 / self.n_types if self.n_types else 0.0
 
 
 @dataclass(frozen=True)
@@ -72,10 +76,18 @@ class Method:
         if self.loss == "deepirl" and self.epochs is None:
             # The MaxEnt loss is unbounded below, so "train to convergence" never stops.
             raise ValueError("DeepIRL needs a fixed number of epochs per iteration")
+        learns_reward = self.loss != "true-reward"
+        if learns_reward != bool(self.mix.n_types):
+            raise ValueError(
+                "a method that learns a reward model needs at least one feedback type, "
+                "and RL on the true reward takes none"
+            )
 
     @property
     def epochs_label(self) -> str:
         """The tables' "RM epochs per iter" column."""
+        if self.loss == "true-reward":
+            return "no reward model"
         return "Dynamic" if self.epochs is None else str(self.epochs)
 
     def amounts(self, *, max_prefs: int, max_demos: int) -> FeedbackAmounts:
@@ -98,6 +110,7 @@ class Method:
         )
 
 
+NO_FEEDBACK = FeedbackMix()
 PREFS = FeedbackMix(preferences=True)
 POS = FeedbackMix(positive=True)
 PREFS_POS = FeedbackMix(preferences=True, positive=True)
@@ -115,6 +128,7 @@ def _registry() -> dict[str, Method]:
         Method("rlhf", "rlhf", PREFS, None, "RLHF"),
         Method("ailp", "ailp", PREFS_POS, None, "AILP"),
         Method("ailp-pos", "ailp", POS, None, "AILP"),
+        Method("true-reward", "true-reward", NO_FEEDBACK, None, "RL on the true reward"),
     ]
     for epochs in EPOCH_SETTINGS:
         methods += [

@@ -23,8 +23,11 @@ envs x 256 steps) and a handful of feedback.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Iterable
 from dataclasses import dataclass
+from typing import Any
 
+from trainer.config import RewardTrainingConfig
 from trainer.envs.defaults import env_defaults
 
 
@@ -148,3 +151,45 @@ def with_overrides(budget: Budget, **overrides: int | None) -> Budget:
     if unknown:
         raise ValueError(f"unknown budget settings {unknown}")
     return dataclasses.replace(budget, **given)
+
+
+def bench_reward_training(env_id: str, **overrides: Any) -> RewardTrainingConfig:
+    """The reward-training settings every method of ``env_id`` shares: the defaults, then the
+    env's own overrides (`EnvDefaults.reward_training_overrides`), then ``overrides``."""
+    settings = {**env_defaults(env_id).reward_training_overrides, **overrides}
+    unknown = sorted(set(settings) - {f.name for f in dataclasses.fields(RewardTrainingConfig)})
+    if unknown:
+        raise ValueError(f"unknown reward-training settings {unknown}")
+    return RewardTrainingConfig(**settings)
+
+
+def _coerce(key: str, text: str, default: Any) -> Any:
+    if isinstance(default, bool):
+        if text.lower() in ("true", "1", "yes"):
+            return True
+        if text.lower() in ("false", "0", "no"):
+            return False
+        raise ValueError(f"{key} takes true or false, got {text!r}")
+    kind = "an integer" if isinstance(default, int) else "a number"
+    try:
+        return type(default)(text)
+    except ValueError:
+        raise ValueError(f"{key} takes {kind}, got {text!r}") from None
+
+
+def parse_reward_training(specs: Iterable[str]) -> tuple[tuple[str, Any], ...]:
+    """``KEY=VALUE`` strings (``--reward-training``) as typed overrides of
+    `RewardTrainingConfig`, in the order given; a repeated key keeps its last value."""
+    defaults = {f.name: f.default for f in dataclasses.fields(RewardTrainingConfig)}
+    parsed: dict[str, Any] = {}
+    for spec in specs:
+        key, sep, text = spec.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise ValueError(f"--reward-training takes KEY=VALUE, got {spec!r}")
+        if key not in defaults:
+            raise ValueError(
+                f"unknown reward-training setting {key!r}; known: {', '.join(defaults)}"
+            )
+        parsed[key] = _coerce(key, text.strip(), defaults[key])
+    return tuple(parsed.items())

@@ -47,6 +47,8 @@ BASELINE_SECTIONS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ),
     ("Preferences only", ("leopard-prefs", "rlhf")),
 )
+# Not in the paper: the same agent and budget on the env's true reward, no feedback.
+REFERENCE_METHOD = "true-reward"
 # Table 3: LEOPARD with each feedback mix.
 MIX_METHODS: tuple[str, ...] = (
     "leopard-prefs",
@@ -185,8 +187,8 @@ def _section_table(
     present = [m for m in rows if any((e, m) in summaries for e in envs)]
     if not present:
         return []
-    best = {}
-    for env in envs:
+    best: dict[str, str | None] = dict.fromkeys(envs)
+    for env in envs if len(present) > 1 else ():  # a lone row is not "best" of anything
         scored = [
             (summaries[env, m].mean, m)
             for m in present
@@ -237,9 +239,18 @@ def _outlier_table(envs: Sequence[str], summaries: Mapping[tuple[str, str], Summ
 
 
 def table_markdown(summaries: Mapping[tuple[str, str], Summary]) -> str:
-    """table.md: Table 2 (baselines), Table 3 (feedback mixes), Table 4 (outliers)."""
+    """table.md: Table 2 (baselines), Table 3 (feedback mixes), Table 4 (outliers), and the
+    true-reward reference when it ran."""
     envs = sorted({env for env, _ in summaries})
     out = ["# Final ground-truth return (mean ± standard error over seeds, n kept seeds)", ""]
+    reference = _section_table((REFERENCE_METHOD,), envs, summaries, with_epochs=True)
+    if reference:
+        out += [
+            "## Reference: RL on the true reward (same agent and budget, no feedback)",
+            "",
+            *reference,
+            "",
+        ]
     out += ["## LEOPARD against baselines (paper Table 2)", ""]
     for title, rows in BASELINE_SECTIONS:
         lines = _section_table(rows, envs, summaries, with_epochs=True)

@@ -2,7 +2,9 @@
 
 A job's result is one JSON file, ``DIR/jobs/<method>/seed<k>.json``, written atomically by the
 driver once the job returns; a job whose file exists is skipped, so an interrupted sweep resumes
-where it stopped and a sweep may be spread over several sittings. Jobs run in a local process
+where it stopped and a sweep may be spread over several sittings. A finished file that ran
+under another budget, or with another value of a reward-training setting the sweep overrides,
+stops the sweep with an error instead of being mixed into its tables. Jobs run in a local process
 pool (``workers``) or as Ray tasks (``ray_address``); either way the job function returns a
 plain dict and only the driver touches DIR, so Ray workers need no shared filesystem.
 """
@@ -13,7 +15,7 @@ import json
 import os
 import time
 import traceback
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
 from multiprocessing import get_context
@@ -35,6 +37,8 @@ class Job:
 
     Attributes:
         demos_dir: where the job finds its demonstrations (`trainer.demos` cache layout).
+        reward_training: ``(setting, value)`` overrides of the env's reward-training settings
+            (`trainer.bench.presets.bench_reward_training`).
     """
 
     env_id: str
@@ -42,6 +46,7 @@ class Job:
     seed: int
     budget: Budget
     demos_dir: str = "demos"
+    reward_training: tuple[tuple[str, Any], ...] = ()
 
     def __post_init__(self) -> None:
         get_method(self.method)  # fail at construction on an unknown method name
@@ -59,11 +64,18 @@ class Job:
             "method": self.method,
             "seed": self.seed,
             "budget": asdict(self.budget),
+            "reward_training_overrides": dict(self.reward_training),
         }
 
 
 def make_jobs(
-    env_id: str, methods: Iterable[str], seeds: int, budget: Budget, *, demos_dir: str = "demos"
+    env_id: str,
+    methods: Iterable[str],
+    seeds: int,
+    budget: Budget,
+    *,
+    demos_dir: str = "demos",
+    reward_training: tuple[tuple[str, Any], ...] = (),
 ) -> list[Job]:
     """Every (method, seed) pair, seeds outermost: a sweep stopped early has every method at
     the same number of seeds, which is what a comparison table needs."""
@@ -71,13 +83,46 @@ def make_jobs(
         raise ValueError(f"seeds must be >= 1, got {seeds}")
     names = list(methods)
     return [
-        Job(env_id, method, seed, budget, demos_dir) for seed in range(seeds) for method in names
+        Job(env_id, method, seed, budget, demos_dir, reward_training)
+        for seed in range(seeds)
+        for method in names
     ]
 
 
+def settings_conflicts(job: Job, finished: Mapping[str, Any]) -> list[str]:
+    """How a finished job file's settings differ from ``job``'s: its budget, and each
+    reward-training setting ``job`` overrides (the file's ``reward_training`` records what it
+    ran with; a method without a reward model records none)."""
+    conflicts = []
+    if finished.get("budget") != asdict(job.budget):
+        conflicts.append(f"budget {finished.get('budget')}, this sweep's {asdict(job.budget)}")
+    ran = finished.get("reward_training") or {}
+    for key, value in job.reward_training:
+        if key in ran and ran[key] != value:
+            conflicts.append(f"{key}={ran[key]}, this sweep's {value}")
+    return conflicts
+
+
 def pending_jobs(jobs: Iterable[Job], out_dir: Path) -> list[Job]:
-    """Jobs whose result file does not exist yet."""
-    return [job for job in jobs if not job.result_path(out_dir).exists()]
+    """Jobs whose result file does not exist yet.
+
+    Raises:
+        ValueError: a finished file ran with other settings (`settings_conflicts`), so the
+            sweep's tables would mix the two.
+    """
+    todo = []
+    for job in jobs:
+        path = job.result_path(out_dir)
+        if not path.exists():
+            todo.append(job)
+            continue
+        conflicts = settings_conflicts(job, json.loads(path.read_text()))
+        if conflicts:
+            raise ValueError(
+                f"{path} ran with other settings ({'; '.join(conflicts)}); "
+                "give this sweep its own --out"
+            )
+    return todo
 
 
 def timed(job_fn: JobFn, job: Job) -> dict[str, Any]:
