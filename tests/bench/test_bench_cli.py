@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from tests.bench.scripted_demos import scripted_job
 from trainer.bench.presets import get_preset
@@ -127,22 +128,21 @@ def test_demonstration_methods_run_through_the_loop(tmp_path: Path) -> None:
     assert settings[0]["split_demonstrations"] is True
 
 
-def test_unknown_method_is_a_clear_cli_error(tmp_path: Path) -> None:
-    command = [
-        sys.executable,
-        "-m",
-        "leopard.cli",
-        "bench",
-        "--env",
-        ENV,
-        "--methods",
-        "leopard-everything",
-        "--out",
-        str(tmp_path),
-    ]
-    done = subprocess.run(command, capture_output=True, text=True, timeout=120, check=False)
+@pytest.mark.parametrize(
+    ("flags", "message"),
+    [
+        (["--methods", "leopard-everything"], "unknown method 'leopard-everything'"),
+        (
+            ["--reward-training", "beta_demonstrations=-1"],
+            "beta_demonstrations must be a positive finite number, got -1.0",
+        ),
+    ],
+)
+def test_bad_arguments_are_clear_cli_errors(tmp_path: Path, flags: list[str], message: str) -> None:
+    command = [sys.executable, "-m", "leopard.cli", "bench", "--env", ENV, "--out", str(tmp_path)]
+    done = subprocess.run(command + flags, capture_output=True, text=True, timeout=120, check=False)
     assert done.returncode == 2
-    assert "unknown method 'leopard-everything'" in done.stderr
+    assert message in done.stderr
     assert not (tmp_path / "jobs").exists()
 
 
@@ -172,22 +172,3 @@ def test_reward_training_overrides_reach_the_job_and_its_file(tmp_path: Path) ->
     assert result["reward_training_overrides"] == {"beta_demonstrations": 0.5}
     assert result["reward_training"]["beta_demonstrations"] == 0.5
     assert result["reward_training"]["split_demonstrations"] is True  # the env's own stays
-
-
-def test_bad_reward_training_override_is_a_clear_cli_error(tmp_path: Path) -> None:
-    command = [
-        sys.executable,
-        "-m",
-        "leopard.cli",
-        "bench",
-        "--env",
-        ENV,
-        "--reward-training",
-        "beta_demonstrations=-1",
-        "--out",
-        str(tmp_path),
-    ]
-    done = subprocess.run(command, capture_output=True, text=True, timeout=120, check=False)
-    assert done.returncode == 2
-    assert "beta_demonstrations must be a positive finite number, got -1.0" in done.stderr
-    assert not (tmp_path / "jobs").exists()
