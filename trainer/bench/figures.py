@@ -120,6 +120,7 @@ def plot_group(
             reference.curve_mean,
             color="grey",
             linestyle=":",
+            zorder=3,  # above the methods' lines, which it may run along
             label=METHODS[REFERENCE_METHOD].label,
         )
     for index, name in enumerate(names):
