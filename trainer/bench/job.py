@@ -113,12 +113,14 @@ def _iteration_stats(report: IterationReport) -> dict[str, Any]:
 
 
 def run_job_with(job: Job, demonstrations: DemonstrationProvider) -> dict[str, Any]:
-    """Run Algorithm 1 for one job, taking demonstrations from ``demonstrations``.
+    """Run Algorithm 1 for one job, taking demonstrations from ``demonstrations``; the
+    ``true-reward`` reference runs `run_true_reward_job` instead.
 
     Returns:
         ``returns``: ``[n_iterations + 1]`` mean ground-truth return of the episodes of each
         phase (index 0: the random rollouts; index i: the agent while training in iteration
-        i); ``reward_model``: per-iteration training stats; ``feedback``: the amounts used.
+        i); ``reward_model``: per-iteration training stats; ``feedback``: the amounts used;
+        ``reward_training``: the settings it trained the reward model with.
     """
     torch.set_num_threads(1)  # one job per core; torch's own threads would oversubscribe
     torch.manual_seed(job.seed)
