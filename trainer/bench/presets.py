@@ -155,12 +155,9 @@ def with_overrides(budget: Budget, **overrides: int | None) -> Budget:
 
 def bench_reward_training(env_id: str, **overrides: Any) -> RewardTrainingConfig:
     """The reward-training settings every method of ``env_id`` shares: the defaults, then the
-    env's own overrides (`EnvDefaults.reward_training_overrides`), then ``overrides``."""
-    settings = {**env_defaults(env_id).reward_training_overrides, **overrides}
-    unknown = sorted(set(settings) - {f.name for f in dataclasses.fields(RewardTrainingConfig)})
-    if unknown:
-        raise ValueError(f"unknown reward-training settings {unknown}")
-    return RewardTrainingConfig(**settings)
+    env's own overrides (`EnvDefaults.reward_training_overrides`), then ``overrides`` (whose
+    keys `parse_reward_training` has checked)."""
+    return RewardTrainingConfig(**{**env_defaults(env_id).reward_training_overrides, **overrides})
 
 
 def _coerce(key: str, text: str, default: Any) -> Any:
