@@ -96,7 +96,10 @@ def _legend(name: str, pick_best: bool) -> str:
     method = METHODS[name]
     if method.loss == "leopard":
         return f"LEOPARD ({method.label.lower()})" if not pick_best else "LEOPARD"
-    epochs = "dynamic" if method.epochs is None else f"{method.epochs} epochs"
+    if method.epochs is None:
+        epochs = "dynamic"
+    else:
+        epochs = f"{method.epochs} epoch{'s' if method.epochs > 1 else ''}"
     return f"{method.label} ({epochs})"
 
 
