@@ -17,6 +17,7 @@ from typing import Any
 
 from leopard.supervisor import ProcessSpec, Supervisor
 from trainer.daemon.cli import add_setting_flags, setting_arguments
+from trainer.env_flags import ENV_HELP, add_env_flags, env_arguments
 
 DEFAULT_ENV = "leopard/CliffWalking-v0"
 TOKEN_FILE = "tokens.json"
@@ -34,7 +35,7 @@ def register(subparsers: Any) -> None:
             "daemon and the web UI (and the synthetic oracle with --oracle); Ctrl-C stops them."
         ),
     )
-    parser.add_argument("--env", default=DEFAULT_ENV, help="environment (default: %(default)s)")
+    parser.add_argument("--env", default=DEFAULT_ENV, help=f"{ENV_HELP} (default: %(default)s)")
     parser.add_argument(
         "--data-dir",
         type=Path,
@@ -58,6 +59,7 @@ def register(subparsers: Any) -> None:
         help="stop everything once the trainer has finished its iterations",
     )
     add_setting_flags(parser)  # passed on to `leopard trainer`
+    add_env_flags(parser)  # checked here first, then passed on to `leopard trainer`
     parser.set_defaults(handler=run)
 
 
@@ -97,7 +99,7 @@ def leopard_command(*args: str) -> list[str]:
 
 
 def trainer_args(args: argparse.Namespace) -> list[str]:
-    return (["--run", args.run] if args.run else []) + setting_arguments(args)
+    return (["--run", args.run] if args.run else []) + setting_arguments(args) + env_arguments(args)
 
 
 def oracle_args(args: argparse.Namespace) -> list[str]:
@@ -106,8 +108,10 @@ def oracle_args(args: argparse.Namespace) -> list[str]:
 
 
 def process_specs(
-    args: argparse.Namespace, db_url: str, tokens: dict[str, str]
+    args: argparse.Namespace, db_url: str, tokens: dict[str, str], env_name: str | None = None
 ) -> list[ProcessSpec]:
+    """The processes to start; ``env_name`` is the env's name on the server (default: --env)."""
+    env_name = env_name or args.env
     server_url = f"http://{args.host}:{args.port}"
     data_dir = str(args.data_dir)
     specs = [
@@ -133,7 +137,7 @@ def process_specs(
             ),
             restart=True,
             env={"LEOPARD_TOKEN": tokens["trainer"]},
-            ready=lambda: env_registered(server_url, tokens["trainer"], args.env),
+            ready=lambda: env_registered(server_url, tokens["trainer"], env_name),
         ),
         ProcessSpec(
             "ui",
@@ -161,7 +165,7 @@ def process_specs(
                     "--server",
                     server_url,
                     "--env",
-                    args.env,
+                    env_name,
                     "--token",
                     tokens["oracle"],
                     *oracle_args(args),
@@ -193,14 +197,34 @@ def server_healthy(url: str) -> bool:
         return False
 
 
+def checked_env_name(args: argparse.Namespace) -> str:
+    """Make the env once here, so a bad ``--env`` stops everything before it starts.
+
+    Raises:
+        EnvError: one line naming the problem.
+    """
+    from trainer.env_settings import server_name
+    from trainer.envs.resolve import parse_kwargs, resolve_env
+
+    kwargs = parse_kwargs(args.env_kwargs)
+    env = resolve_env(args.env, package=args.env_package, kwargs=kwargs, horizon=args.horizon)
+    return server_name(env)
+
+
 def run(args: argparse.Namespace) -> int:
     from server.migrate import upgrade
+    from trainer.envs.resolve import EnvError
 
+    try:
+        env_name = checked_env_name(args)
+    except EnvError as error:
+        print(f"leopard up: error: {error}", file=sys.stderr)
+        return 2
     args.data_dir.mkdir(parents=True, exist_ok=True)
     db_url = database_url(args)
     upgrade(db_url)
     tokens = ensure_tokens(args.data_dir, db_url)
-    specs = process_specs(args, db_url, tokens)
+    specs = process_specs(args, db_url, tokens, env_name)
     pid_dir = args.data_dir / "pids"
     pid_dir.mkdir(exist_ok=True)
 

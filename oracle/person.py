@@ -24,7 +24,7 @@ from oracle.teacher import Choice, Teacher
 from server.client import LeopardAPIError, LeopardClient, ServerUnavailable
 from server.schemas import FragmentRef, QueryLease
 from trainer.demos import DemoSet, find_demo_sets
-from trainer.envs.ref import EnvRef
+from trainer.envs.ref import EnvRef, env_of
 from trainer.types import Trajectory
 
 logger = logging.getLogger("leopard.oracle")
@@ -89,7 +89,7 @@ class Oracle:
     def _env(self, env: str) -> EnvRef:
         if env not in self._envs:
             public = self.client.get_env(env)
-            self._envs[env] = EnvRef(public.gym_id, public.kwargs)
+            self._envs[env] = env_of(public)
         return self._envs[env]
 
     def _trajectory(self, trajectory_id: int) -> Trajectory:
@@ -186,7 +186,7 @@ class Oracle:
         uploaded: dict[tuple[str, str], list[int]] = {}
         envs = [e for e in self.client.list_envs() if self.config.env in (None, e.name)]
         for env in envs:
-            self._envs[env.name] = EnvRef(env.gym_id, env.kwargs)
+            self._envs[env.name] = env_of(env)
             for demo_set in find_demo_sets(demo_dir, self._envs[env.name]):
                 uploaded[(env.name, demo_set.polarity)] = self._upload_set(env.name, demo_set)
         return uploaded

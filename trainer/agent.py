@@ -77,4 +77,20 @@ def make_agent(env_id: str, venv: VecEnv, *, seed: int, **overrides: Any) -> Bas
     """
     settings = agent_settings(env_id, venv.action_space)
     kwargs = {"verbose": 0, "device": "cpu", **settings.kwargs, **overrides}
-    return _ALGORITHMS[settings.algorithm](settings.policy, venv, seed=seed, **kwargs)
+    policy = settings.policy
+    if policy == "MlpPolicy" and _large_image(venv.observation_space):
+        policy = "CnnPolicy"
+    return _ALGORITHMS[settings.algorithm](policy, venv, seed=seed, **kwargs)
+
+
+# SB3's CnnPolicy (NatureCNN) needs images of at least 36x36 pixels; smaller ones stay with the
+# MLP, which sees the pixels scaled to [0, 1].
+_SMALLEST_CNN_IMAGE = 36
+
+
+def _large_image(space: gym.Space) -> bool:
+    from stable_baselines3.common.preprocessing import is_image_space
+
+    return (
+        is_image_space(space, check_channels=True) and min(space.shape[:2]) >= _SMALLEST_CNN_IMAGE  # type: ignore[index]
+    )

@@ -11,6 +11,8 @@ import argparse
 import os
 import sys
 
+from trainer.env_flags import ENV_HELP, add_env_flags
+
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add this package's commands to the ``leopard`` command line."""
@@ -33,7 +35,7 @@ def _add_demos(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
             "Results are cached by env, polarity and seed under DIR/.cache."
         ),
     )
-    make.add_argument("--env", required=True, help="leopard env id, e.g. leopard/CliffWalking-v0")
+    make.add_argument("--env", required=True, help=ENV_HELP)
     make.add_argument("--polarity", required=True, choices=("positive", "negative"))
     make.add_argument("--n", type=int, required=True, help="number of demonstrations")
     make.add_argument("--out", required=True, help="output directory DIR")
@@ -48,31 +50,32 @@ def _add_demos(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
     table.add_argument("--n-agents", type=int, default=None, help="agents trained")
     table.add_argument("--n-selected", type=int, default=None, help="best agents kept")
     table.add_argument("--training-steps", type=int, default=None, help="steps per agent")
+    add_env_flags(make, task=False)
     make.set_defaults(handler=_run_demos_make)
 
 
 def _run_demos_make(args: argparse.Namespace) -> int:
+    from trainer.config import ConfigError
     from trainer.demos import DemoConfig, make_demonstrations
-    from trainer.envs.defaults import env_defaults
-    from trainer.envs.ref import EnvRef
+    from trainer.envs.resolve import EnvError, parse_kwargs, resolve_env
 
-    try:
-        env_defaults(args.env)
-    except ValueError as error:
-        print(f"leopard demos make: {error}", file=sys.stderr)
-        return 2
     overrides = {
         "n_agents": args.n_agents,
         "n_selected": args.n_selected,
         "training_steps": args.training_steps,
     }
-    env = EnvRef(args.env)
-    config = DemoConfig.paper(
-        env,
-        args.polarity,
-        n_workers=args.workers,
-        **{k: v for k, v in overrides.items() if v is not None},
-    )
+    try:
+        kwargs = parse_kwargs(args.env_kwargs)
+        env = resolve_env(args.env, package=args.env_package, kwargs=kwargs, horizon=args.horizon)
+        config = DemoConfig.paper(
+            env,
+            args.polarity,
+            n_workers=args.workers,
+            **{k: v for k, v in overrides.items() if v is not None},
+        )
+    except (EnvError, ConfigError) as error:
+        print(f"leopard demos make: error: {error}", file=sys.stderr)
+        return 2
     demo_set = make_demonstrations(
         env, args.polarity, args.n, args.out, seed=args.seed, config=config
     )

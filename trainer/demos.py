@@ -53,10 +53,30 @@ class DemoConfig(DemoDefaults):
 
     @classmethod
     def paper(cls, env: EnvRef, polarity: Polarity, **overrides: Any) -> DemoConfig:
-        """The per-env table's settings (`trainer.envs.defaults`), with ``overrides``."""
-        defaults = env_defaults(env.id).demo(polarity)
+        """The per-env table's settings (`trainer.envs.defaults`), with ``overrides``; for an
+        env beyond the paper's, `generic_demo_defaults`."""
+        if env.is_generic:
+            defaults = generic_demo_defaults(env)
+        else:
+            defaults = env_defaults(env.id).demo(polarity)
         settings = defaults.model_dump() | overrides
         return parse_config(cls, settings, where=f"demonstrators of {env.id}")
+
+
+GENERIC_DEMO_STEPS = 100_000  # per demonstrator, when RL Zoo gives no budget for the env
+
+
+def generic_demo_defaults(env: EnvRef) -> DemoDefaults:
+    """Demonstrators of an env beyond the paper's: the best 2 of 3 agents, each trained for the
+    zoo's budget of the env (else `GENERIC_DEMO_STEPS`); ``--training-steps`` overrides it."""
+    from trainer.zoo import zoo_entry
+
+    probe = env.make()
+    try:
+        steps = zoo_entry(env.id, probe.action_space).n_timesteps
+    finally:
+        probe.close()
+    return DemoDefaults(n_selected=2, n_agents=3, training_steps=steps or GENERIC_DEMO_STEPS)
 
 
 @dataclass(frozen=True)

@@ -1,7 +1,9 @@
 """The learnt reward ``R_theta(s, a, s')``: an MLP over transitions.
 
-Discrete observations and actions are one-hot encoded; Box observations are standardised with
-running statistics (`RewardNet.update_normalizer`). A fragment's return is the sum of its
+Discrete observations and actions are one-hot encoded (MultiDiscrete: one one-hot block per
+part), MultiBinary ones enter as 0/1; Box observations are standardised with running statistics
+(`RewardNet.update_normalizer`). Image observations (uint8 ``[H, W, C]``) pass through a small
+convolutional encoder (`ImageEncoder`) first. A fragment's return is the sum of its
 per-transition rewards, computed for a whole batch of fragments in one forward pass.
 """
 
@@ -21,12 +23,67 @@ from trainer.types import Trajectory
 _ACTIVATIONS = {"relu": nn.ReLU, "tanh": nn.Tanh, "leaky_relu": nn.LeakyReLU}
 
 
+IMAGE_FEATURES = 64  # width of the image encoder's output
+
+
+def is_image(space: gym.Space) -> bool:
+    """A uint8 ``[H, W, C]`` Box with 1, 3 or 4 channels (the reward model convolves it)."""
+    return (
+        isinstance(space, gym.spaces.Box)
+        and space.dtype == np.uint8
+        and len(space.shape) == 3
+        and space.shape[-1] in (1, 3, 4)
+    )
+
+
 def _space_width(space: gym.Space) -> int:
     if isinstance(space, gym.spaces.Discrete):
         return int(space.n)
+    if isinstance(space, gym.spaces.MultiDiscrete):
+        return int(np.sum(space.nvec))
+    if isinstance(space, gym.spaces.MultiBinary):
+        return int(np.prod(space.shape))
+    if is_image(space):
+        return IMAGE_FEATURES
     if isinstance(space, gym.spaces.Box):
         return int(np.prod(space.shape))
-    raise TypeError(f"only Box and Discrete spaces are supported, got {type(space).__name__}")
+    raise TypeError(
+        "only Box, Discrete, MultiDiscrete and MultiBinary spaces are supported, "
+        f"got {type(space).__name__}"
+    )
+
+
+def _one_hot_parts(values: torch.Tensor, nvec: np.ndarray) -> torch.Tensor:
+    """MultiDiscrete ``[N, k]`` values as k concatenated one-hot blocks ``[N, sum(nvec)]``."""
+    flat = values.long().reshape(values.shape[0], -1)
+    return torch.cat(
+        [nn.functional.one_hot(flat[:, i], int(n)).float() for i, n in enumerate(nvec.ravel())],
+        dim=1,
+    )
+
+
+class ImageEncoder(nn.Module):
+    """Two strided convolutions and a linear layer: uint8 ``[N, H, W, C]`` to ``[N, 64]``.
+
+    Small on purpose: the reward model learns from a few hundred preferences.
+    """
+
+    def __init__(self, shape: tuple[int, ...]) -> None:
+        super().__init__()
+        channels = shape[-1]
+        self.conv = nn.Sequential(
+            nn.Conv2d(channels, 16, kernel_size=5, stride=2, padding=2),
+            nn.LeakyReLU(),
+            nn.Conv2d(16, 32, kernel_size=3, stride=2, padding=1),
+            nn.LeakyReLU(),
+            nn.AdaptiveAvgPool2d((4, 4)),
+            nn.Flatten(),
+        )
+        self.out = nn.Linear(32 * 4 * 4, IMAGE_FEATURES)
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        pixels = images.float().permute(0, 3, 1, 2) / 255.0
+        return self.out(self.conv(pixels))
 
 
 @dataclass(frozen=True)
@@ -101,13 +158,21 @@ class RewardNet(nn.Module):
             width = hidden
         layers.append(nn.Linear(width, 1))
         self.mlp = nn.Sequential(*layers)
+        # Only plain Box observations are standardised: one-hot and 0/1 inputs are already
+        # on a unit scale, images are scaled to [0, 1] by the encoder.
+        self._normalized = isinstance(observation_space, gym.spaces.Box) and not is_image(
+            observation_space
+        )
+        self.image_encoder = (
+            ImageEncoder(tuple(observation_space.shape)) if is_image(observation_space) else None
+        )
         self.register_buffer("obs_mean", torch.zeros(obs_width))
         self.register_buffer("obs_var", torch.ones(obs_width))
         self.register_buffer("obs_count", torch.zeros((), dtype=torch.float64))
 
     def update_normalizer(self, observations: np.ndarray | torch.Tensor) -> None:
         """Fold ``[M, *obs_shape]`` observations into the running mean and variance."""
-        if isinstance(self.observation_space, gym.spaces.Discrete):
+        if not self._normalized:
             return
         batch = torch.as_tensor(observations, dtype=torch.float64, device=self.device)
         batch = batch.reshape(len(observations), -1)
@@ -127,17 +192,19 @@ class RewardNet(nn.Module):
         self.obs_count.fill_(new_count)
 
     def _encode_obs(self, obs: torch.Tensor) -> torch.Tensor:
-        if isinstance(self.observation_space, gym.spaces.Discrete):
-            return nn.functional.one_hot(obs.long(), int(self.observation_space.n)).float()
+        if self.image_encoder is not None:
+            return self.image_encoder(obs)
+        if not self._normalized:
+            return _encode_discrete(obs, self.observation_space)
         flat = obs.float().reshape(obs.shape[0], -1)
         if not self.config.normalize_observations or float(self.obs_count) == 0:
             return flat
         return (flat - self.obs_mean) / torch.sqrt(self.obs_var + 1e-8)
 
     def _encode_act(self, act: torch.Tensor) -> torch.Tensor:
-        if isinstance(self.action_space, gym.spaces.Discrete):
-            return nn.functional.one_hot(act.long(), int(self.action_space.n)).float()
-        return act.float().reshape(act.shape[0], -1)
+        if isinstance(self.action_space, gym.spaces.Box):
+            return act.float().reshape(act.shape[0], -1)
+        return _encode_discrete(act, self.action_space)
 
     @property
     def device(self) -> torch.device:
@@ -159,6 +226,15 @@ class RewardNet(nn.Module):
     def batch_rewards(self, batch: TransitionBatch) -> torch.Tensor:
         """Per-transition rewards ``[N]`` of a `TransitionBatch`."""
         return self(batch.obs, batch.act, batch.next_obs)
+
+
+def _encode_discrete(values: torch.Tensor, space: gym.Space) -> torch.Tensor:
+    """Discrete as one-hot, MultiDiscrete as one-hot blocks, MultiBinary as 0/1 floats."""
+    if isinstance(space, gym.spaces.Discrete):
+        return nn.functional.one_hot(values.long().reshape(-1), int(space.n)).float()
+    if isinstance(space, gym.spaces.MultiDiscrete):
+        return _one_hot_parts(values, np.asarray(space.nvec))
+    return values.float().reshape(values.shape[0], -1)
 
 
 def segment_returns(rewards: torch.Tensor, batch: TransitionBatch) -> torch.Tensor:

@@ -128,14 +128,21 @@ class RecordTrajectories(VecEnvWrapper):
 
 
 def random_actions(space: gym.Space, count: int, rng: np.random.Generator) -> np.ndarray:
-    """``count`` uniform actions from a Box (finite bounds) or Discrete space."""
+    """``count`` uniform actions from a Box (finite bounds), Discrete, MultiDiscrete or
+    MultiBinary space."""
     if isinstance(space, gym.spaces.Discrete):
         return rng.integers(int(space.start), int(space.start + space.n), size=count)
+    if isinstance(space, gym.spaces.MultiDiscrete):
+        return rng.integers(0, space.nvec, size=(count, *space.nvec.shape))
+    if isinstance(space, gym.spaces.MultiBinary):
+        return rng.integers(0, 2, size=(count, *space.shape)).astype(np.int8)
     if isinstance(space, gym.spaces.Box):
         if not (np.all(np.isfinite(space.low)) and np.all(np.isfinite(space.high))):
             raise ValueError("random actions need a Box with finite bounds")
         return rng.uniform(space.low, space.high, size=(count, *space.shape)).astype(space.dtype)
-    raise ValueError(f"random actions need a Box or Discrete space, got {space}")
+    raise ValueError(
+        f"random actions need a Box, Discrete, MultiDiscrete or MultiBinary space, got {space}"
+    )
 
 
 def collect_trajectories(

@@ -42,6 +42,11 @@ _NOT_ALGORITHM_KEYS = frozenset(
     }
 )
 
+# Of those, the ones that change what the agent sees; leaving them out is reported.
+_IGNORED_KEYS = frozenset(
+    {"normalize", "normalize_kwargs", "env_wrapper", "vec_env_wrapper", "frame_stack", "callback"}
+)
+
 CLIFF_WALKING_PPO: dict[str, Any] = {
     # 4 envs x 256 steps = 1024 transitions per update, about 4 episodes of the fixed horizon:
     # small batches make PPO improve quickly on this tiny grid; a little entropy keeps it
@@ -56,6 +61,22 @@ CLIFF_WALKING_PPO: dict[str, Any] = {
     "ent_coef": 0.01,
     "learning_rate": 3e-4,
 }
+
+
+def _zoo_entries(algorithm: str) -> dict[str, Any]:
+    path = resources.files("rl_zoo3") / "hyperparams" / f"{algorithm.lower()}.yml"
+    return dict(yaml.safe_load(path.read_text()))
+
+
+def zoo_key(algorithm: str, env_id: str) -> str | None:
+    """The zoo entry for an env beyond the paper's: its id, else the same env at its newest
+    other version the zoo has (``Hopper-v5`` -> ``Hopper-v4``), else None."""
+    entries = _zoo_entries(algorithm)
+    if env_id in entries:
+        return env_id
+    name = env_id.rsplit("-v", 1)[0]
+    versions = [key for key in entries if key.rsplit("-v", 1)[0] == name and "-v" in key]
+    return max(versions, key=lambda key: int(key.rsplit("-v", 1)[1]), default=None)
 
 
 def zoo_hyperparams(algorithm: str, env_id: str) -> dict[str, Any]:
@@ -73,20 +94,22 @@ def zoo_hyperparams(algorithm: str, env_id: str) -> dict[str, Any]:
     key = ENV_DEFAULTS[env_id].zoo_env_id if env_id in ENV_DEFAULTS else env_id
     if key is None:
         raise ValueError(f"RL Baselines3 Zoo has no {algorithm} entry for {env_id}")
-    path = resources.files("rl_zoo3") / "hyperparams" / f"{algorithm.lower()}.yml"
-    entries = yaml.safe_load(path.read_text())
+    entries = _zoo_entries(algorithm)
     if key not in entries:
         raise ValueError(f"RL Baselines3 Zoo has no {algorithm} entry {key!r} (for {env_id})")
     return dict(entries[key])
 
 
 def default_algorithm(env_id: str, action_space: gym.Space) -> Algorithm:
-    """The paper's rule: SAC for continuous actions, PPO for discrete ones."""
+    """The paper's rule: SAC for continuous actions, PPO for discrete ones (Discrete,
+    MultiDiscrete, MultiBinary)."""
     if env_id in ENV_DEFAULTS:
         return ENV_DEFAULTS[env_id].algorithm
     if isinstance(action_space, gym.spaces.Box):
         return "SAC"
-    if isinstance(action_space, gym.spaces.Discrete):
+    if isinstance(
+        action_space, gym.spaces.Discrete | gym.spaces.MultiDiscrete | gym.spaces.MultiBinary
+    ):
         return "PPO"
     raise ValueError(f"no default algorithm for action space {action_space}")
 
@@ -101,24 +124,39 @@ class ZooEntry:
         n_envs: parallel environments the zoo trains with.
         hyperparameters: constructor keyword arguments as the zoo writes them (schedules as
             ``lin_<x>`` strings, ``policy_kwargs`` as Python source).
+        source: the zoo key they come from; None: SB3's defaults (the zoo has no entry).
+        n_timesteps: the zoo's training budget for the env, if it has one.
+        ignored: zoo settings of the env that are not applied (``normalize``, wrappers).
     """
 
     algorithm: Algorithm
     policy: str
     n_envs: int
     hyperparameters: dict[str, Any]
+    source: str | None = None
+    n_timesteps: int | None = None
+    ignored: tuple[str, ...] = ()
 
 
 def zoo_entry(env_id: str, action_space: gym.Space) -> ZooEntry:
-    """Zoo hyperparameters plus the paper's overrides for ``env_id``."""
+    """Zoo hyperparameters plus the paper's overrides for ``env_id``; for an env beyond the
+    paper's that the zoo has no entry for, SB3's defaults."""
     algorithm = default_algorithm(env_id, action_space)
-    is_cliff = env_id in ENV_DEFAULTS and ENV_DEFAULTS[env_id].zoo_env_id is None
-    raw = dict(CLIFF_WALKING_PPO) if is_cliff else zoo_hyperparams(algorithm, env_id)
     if env_id in ENV_DEFAULTS:
+        is_cliff = ENV_DEFAULTS[env_id].zoo_env_id is None
+        raw = dict(CLIFF_WALKING_PPO) if is_cliff else zoo_hyperparams(algorithm, env_id)
         raw.update(ENV_DEFAULTS[env_id].agent)
+        source = ENV_DEFAULTS[env_id].zoo_env_id
+    else:
+        source = zoo_key(algorithm, env_id)
+        raw = zoo_hyperparams(algorithm, source) if source else {}
+    steps = raw.get("n_timesteps")
     return ZooEntry(
         algorithm=algorithm,
         policy=str(raw.get("policy", "MlpPolicy")),
         n_envs=int(raw.get("n_envs", 1)),
         hyperparameters={k: v for k, v in raw.items() if k not in _NOT_ALGORITHM_KEYS},
+        source=source,
+        n_timesteps=None if steps is None else int(steps),
+        ignored=tuple(k for k in sorted(raw) if k in _IGNORED_KEYS and raw[k]),
     )

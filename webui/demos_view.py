@@ -18,6 +18,7 @@ from PIL import Image
 
 from server.client import LeopardAPIError
 from server.schemas import DemonstrationPublic, EnvPublic, Polarity
+from trainer.envs.ref import env_of
 from webui.frames import clip_size, decode_jpeg
 from webui.playback import Player, playback_fps
 from webui.render_ahead import ClipRenderer
@@ -259,7 +260,7 @@ class DemonstrationsView:
         api = self.session.api
         assert api is not None
         return self.renderer.submit(
-            self._clip_key(env, demo), env.gym_id, lambda: api.get_demonstration_arrays(demo.id)
+            self._clip_key(env, demo), env_of(env), lambda: api.get_demonstration_arrays(demo.id)
         )
 
     def _request_thumbnail(

@@ -19,6 +19,7 @@ import numpy as np
 
 # Registers the leopard ids and points MuJoCo at headless EGL before anything imports it.
 import trainer.envs  # noqa: F401
+from trainer.envs.ref import EnvRef
 from trainer.envs.render import draw_mujoco_states, fit_offscreen_buffer, mujoco_model
 
 MUJOCO_FAMILIES = ("HalfCheetah", "Ant")
@@ -37,7 +38,7 @@ class FastRenderer:
 
     def __call__(
         self,
-        env_id: str,
+        env: EnvRef | str,
         arrays: Mapping[str, np.ndarray],
         start: int,
         length: int,
@@ -46,11 +47,12 @@ class FastRenderer:
         height: int,
     ) -> np.ndarray:
         """Frames of states ``start .. start + length``: uint8 ``[length + 1, H, W, 3]``."""
-        if not is_mujoco(env_id):
+        ref = EnvRef(env) if isinstance(env, str) else env
+        if ref.is_generic or not is_mujoco(ref.id):
             from trainer.envs.render import render_fragment
 
-            return render_fragment(env_id, arrays, start, length, width=width, height=height)
-        return self._render_mujoco(env_id, arrays, start, length, width, height)
+            return render_fragment(ref, arrays, start, length, width=width, height=height)
+        return self._render_mujoco(ref.id, arrays, start, length, width, height)
 
     def close(self) -> None:
         for renderer in self._renderers.values():

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 from server.client import LeopardAPIError, LeopardClient
 from server.schemas import EnvPublic, FragmentRef, QueryLease
+from trainer.envs.ref import env_of
 from webui.frames import clip_size, decode_clip, encode_clip, side_by_side
 from webui.playback import playback_fps
 from webui.render_ahead import ClipRenderer
@@ -179,7 +180,7 @@ class PairFeed:
             height=height,
         )
         return self.renderer.submit(
-            key, env.gym_id, lambda: api.get_trajectory_arrays(fragment.trajectory_id)
+            key, env_of(env), lambda: api.get_trajectory_arrays(fragment.trajectory_id)
         )
 
     def _prepare(

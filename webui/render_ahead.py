@@ -15,6 +15,7 @@ from typing import Protocol
 
 import numpy as np
 
+from trainer.envs.ref import EnvRef
 from webui.frames import encode_clip
 from webui.render_cache import ClipKey, FrameCache
 
@@ -26,7 +27,7 @@ class RenderFunction(Protocol):
 
     def __call__(
         self,
-        env_id: str,
+        env: EnvRef | str,
         arrays: Arrays,
         start: int,
         length: int,
@@ -71,12 +72,15 @@ class ClipRenderer:
         self._lock = threading.Lock()
         self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="leopard-render")
 
-    def submit(self, key: ClipKey, gym_id: str, fetch: Callable[[], Arrays]) -> Future[list[bytes]]:
+    def submit(
+        self, key: ClipKey, gym_id: EnvRef | str, fetch: Callable[[], Arrays]
+    ) -> Future[list[bytes]]:
         """Schedule ``key`` for rendering (a no-op when cached or already scheduled).
 
         Args:
             key: the clip.
-            gym_id: the gymnasium id that renders it (e.g. ``leopard/HalfCheetah-v4``).
+            gym_id: the env that renders it (an `EnvRef`, or a leopard id such as
+                ``leopard/HalfCheetah-v4``).
             fetch: downloads the item's arrays when they are not in memory.
         """
         cached = self.cache.get(key)
@@ -111,7 +115,7 @@ class ClipRenderer:
         return arrays
 
     def _render_and_store(
-        self, key: ClipKey, gym_id: str, fetch: Callable[[], Arrays]
+        self, key: ClipKey, gym_id: EnvRef | str, fetch: Callable[[], Arrays]
     ) -> list[bytes]:
         cached = self.cache.get(key)  # another process may have rendered it meanwhile
         if cached is not None:

@@ -11,6 +11,8 @@ import os
 from pathlib import Path
 from typing import Any
 
+from trainer.env_flags import ENV_HELP, add_env_flags
+
 
 def register(subparsers: Any) -> None:
     """Add the ``trainer`` subcommand."""
@@ -31,7 +33,7 @@ def register(subparsers: Any) -> None:
         default=os.environ.get("LEOPARD_TOKEN"),
         help="trainer or admin token (default: $LEOPARD_TOKEN)",
     )
-    parser.add_argument("--env", required=True, help="leopard env id, e.g. leopard/CliffWalking-v0")
+    parser.add_argument("--env", required=True, help=ENV_HELP)
     parser.add_argument("--run", help="run name (default: <env>-s<seed>)")
     parser.add_argument("--config", type=Path, help="TOML or YAML config file")
     parser.add_argument(
@@ -50,6 +52,7 @@ def register(subparsers: Any) -> None:
         "--no-progress", dest="progress", action="store_false", help="no terminal bar"
     )
     add_setting_flags(parser)
+    add_env_flags(parser)
     parser.set_defaults(handler=_run)
 
 
@@ -119,5 +122,9 @@ def _run(args: argparse.Namespace) -> int:
         register=args.register,
         progress=args.progress,
         flags={name: getattr(args, name) for name in SETTING_FLAGS},
+        env_package=args.env_package,
+        env_kwargs=args.env_kwargs,
+        horizon=args.horizon,
+        task=args.task,
     )
     return main(options)

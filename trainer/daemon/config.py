@@ -11,6 +11,7 @@ are `trainer.config.LoopConfig`'s fields, plus ``[wait]`` and ``[retry]``; each 
     fragment_length = 16
     newest_fraction = 0.5         # probability a fragment comes from the newest rollouts
     device = "cpu"                # the reward model's and the agent's torch device
+    horizon = 200                 # envs beyond the paper's: fixed episode length (--horizon)
 
     [wait]                        # when to stop waiting for people
     mode = "answers"              # "answers": at least min_answers new answers; "schedule"
@@ -33,7 +34,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import Field
 
@@ -72,6 +73,9 @@ class TrainerConfig(LoopConfig):
 
     wait: WaitPolicy = WaitPolicy()
     retry: RetryPolicy = RetryPolicy()
+    # The fixed episode length of an env beyond the paper's (``--horizon``); read before the env
+    # is made, since the env's settings depend on it. None: the env's max_episode_steps.
+    horizon: Annotated[int, Field(ge=1)] | None = None
 
 
 # Flags named ``wait_<key>`` set ``<key>`` of the [wait] table.

@@ -7,8 +7,8 @@ the operator, so they stop the daemon at once instead of being retried.
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from typing import TypeVar
+from collections.abc import Callable, Mapping
+from typing import Any, TypeVar
 
 from server.arrays import EnvArraySpec
 from server.client import LeopardAPIError, LeopardClient
@@ -53,6 +53,7 @@ def ensure_env(
     spec: EnvArraySpec,
     fragment_length: int,
     register: bool,
+    registration: Mapping[str, Any] | None = None,
 ) -> EnvPublic:
     """The env as the server knows it, registering it first if allowed.
 
@@ -63,6 +64,9 @@ def ensure_env(
         spec: the arrays this trainer's env produces.
         fragment_length: registered with the env when the daemon registers it.
         register: whether a missing env may be registered.
+        registration: how other processes make the env (`LeopardClient.create_env`'s
+            ``gym_id``, ``entry_point``, ``env_package``, ``kwargs``, ``task``,
+            ``render_path``); default: the name is the gym id.
 
     Raises:
         StartupError: the env is missing and may not be registered, or its registered arrays
@@ -78,9 +82,10 @@ def ensure_env(
                 f"env '{env}' is not registered on the server at {client.base_url}; "
                 "run without --no-register to register it"
             ) from error
+        how = dict(registration or {"gym_id": env})
         public = retry(
             "env registration",
-            lambda: client.create_env(env, spec, fragment_length=fragment_length, gym_id=env),
+            lambda: client.create_env(env, spec, fragment_length=fragment_length, **how),
         )
     if public.array_spec() != spec:
         raise StartupError(

@@ -20,13 +20,16 @@ from typing import Any
 import numpy as np
 
 from server.client import LeopardClient
-from trainer.config import ConfigError
+from trainer.config import ConfigError, read_config_file
 from trainer.daemon.config import TrainerConfig, load_trainer_config
 from trainer.daemon.preflight import StartupError, check_token, ensure_env
 from trainer.daemon.retry import call_with_retry
 from trainer.daemon.server_source import ServerFeedback
-from trainer.envs import array_spec, env_defaults
+from trainer.env_settings import EnvSettings, describe, env_settings
+from trainer.envs import array_spec
+from trainer.envs.defaults import ENV_DEFAULTS
 from trainer.envs.ref import EnvRef
+from trainer.envs.resolve import EnvError, parse_kwargs, resolve_env
 from trainer.interrupt import StopRequested
 from trainer.zoo import zoo_entry
 
@@ -48,6 +51,10 @@ class DaemonOptions:
     register: bool = True
     progress: bool = True
     flags: Mapping[str, Any] = field(default_factory=dict)
+    env_package: str | None = None
+    env_kwargs: str | None = None
+    horizon: int | None = None
+    task: str | None = None
 
 
 @dataclass(frozen=True)
@@ -96,23 +103,17 @@ def prepare(options: DaemonOptions, stop: threading.Event) -> Prepared:
         StartupError | ConfigError: one line saying what to fix.
         StopRequested: stopped while waiting for the server to come up.
     """
-    try:
-        defaults = env_defaults(options.env)
-    except ValueError as error:
-        raise StartupError(str(error)) from error
-    env, env_name = EnvRef(options.env), options.env
-    config = load_trainer_config(
-        options.config_path,
-        defaults={
-            "iterations": defaults.iterations,
-            "rollout_steps": defaults.rollout_steps,
-            "fragment_length": defaults.fragment_length,
-            # The env's own reward-training settings, as in the benchmark.
-            "reward_training": dict(defaults.reward_training),
-        },
-        flags=options.flags,
-    )
-    check_budget(env, config, horizon=defaults.horizon)
+    file = read_config_file(options.config_path) if options.config_path else {}
+    settings = resolve_settings(options, file.get("horizon"))
+    env, env_name = settings.env, settings.name
+    flags = {**options.flags, "horizon": options.horizon}
+    config = load_trainer_config(options.config_path, defaults=settings.defaults, flags=flags)
+    given = {key: "config file" for key in file} | {
+        key: "command line" for key, value in flags.items() if value is not None
+    }
+    for line in describe(settings, config, given=given):
+        print(f"leopard trainer: {line}", flush=True)
+    check_budget(env, config, horizon=settings.horizon)
     if not options.token:
         raise StartupError("no token: pass --token or set LEOPARD_TOKEN")
     run = options.run or f"{env.key}-s{config.seed}"
@@ -124,20 +125,50 @@ def prepare(options: DaemonOptions, stop: threading.Event) -> Prepared:
         return call_with_retry(request, policy=config.retry, rng=jitter, stop=stop, what=what)
 
     check_token(client, retry)
-    ensure_env(
+    public = ensure_env(
         client,
         retry,
         env=env_name,
         spec=array_spec(env),
-        fragment_length=defaults.fragment_length,
+        fragment_length=config.fragment_length,
         register=options.register,
+        registration=registration(env, task=options.task),
     )
+    if options.task is not None and public.task != options.task:
+        retry("task update", lambda: client.update_env(env_name, task=options.task or ""))
     server = ServerFeedback(
         client, env=env_name, run=run, retry=config.retry, rng=jitter, stop=stop
     )
     run_dir = options.data_dir / "runs" / run
     run_dir.mkdir(parents=True, exist_ok=True)
     return Prepared(config, env, env_name, run, run_dir, client, server, options.progress)
+
+
+def resolve_settings(options: DaemonOptions, file_horizon: Any) -> EnvSettings:
+    """The env the options name, checked, and its settings (`trainer.env_settings`)."""
+    horizon = options.horizon if options.horizon is not None else file_horizon
+    if horizon is not None and (not isinstance(horizon, int) or horizon < 1):
+        raise StartupError(f"horizon must be a whole number >= 1, got {horizon!r}")
+    try:
+        kwargs = parse_kwargs(options.env_kwargs)
+        env = resolve_env(options.env, package=options.env_package, kwargs=kwargs, horizon=horizon)
+        return env_settings(env)
+    except EnvError as error:
+        raise StartupError(str(error)) from None
+
+
+def registration(env: EnvRef, *, task: str | None) -> dict[str, Any]:
+    """What the server stores so that the UI and the oracle make the same env."""
+    table = ENV_DEFAULTS.get(env.id)
+    default_task = table.task if table is not None else ""
+    return {
+        "gym_id": env.id,
+        "entry_point": env.entry_point,
+        "env_package": env.package,
+        "kwargs": dict(env.kwargs),
+        "task": task if task is not None else default_task,
+        "render_path": env.render_path or "render_state",
+    }
 
 
 def check_budget(env: EnvRef, config: TrainerConfig, *, horizon: int) -> None:

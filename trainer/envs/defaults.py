@@ -78,6 +78,7 @@ class EnvDefaults(_Table):
         seeds: random seeds per configuration in the paper's experiments.
         demo_positive: how positive demonstrators are trained.
         demo_negative: how negative demonstrators are trained.
+        task: what "better" means, shown to labellers above the clips.
     """
 
     env_id: str = Field(pattern=r"^leopard/")
@@ -93,6 +94,7 @@ class EnvDefaults(_Table):
     preference_reward: Literal["true", "shaped"] = "true"
     iterations: int = Field(default=8, ge=1)
     seeds: int = Field(default=16, ge=1)
+    task: str = ""
 
     @model_validator(mode="after")
     def _fragment_fits(self) -> EnvDefaults:
@@ -138,6 +140,11 @@ ENV_DEFAULTS: Mapping[str, EnvDefaults] = MappingProxyType(
         for d in (
             EnvDefaults(
                 env_id="leopard/CliffWalking-v0",
+                task=(
+                    "Walk from the bottom-left cell to the goal at the bottom right, without "
+                    "stepping off the cliff along the bottom edge; reaching the goal sooner is "
+                    "better."
+                ),
                 horizon=250,
                 fragment_length=16,
                 rollout_steps=256_000,
@@ -160,6 +167,10 @@ ENV_DEFAULTS: Mapping[str, EnvDefaults] = MappingProxyType(
             ),
             EnvDefaults(
                 env_id="leopard/LunarLander-v0",
+                task=(
+                    "Land the lander gently between the two flags, upright and without crashing; "
+                    "using less fuel is better."
+                ),
                 horizon=250,
                 fragment_length=32,
                 rollout_steps=8_000_000,
@@ -171,6 +182,7 @@ ENV_DEFAULTS: Mapping[str, EnvDefaults] = MappingProxyType(
             ),
             EnvDefaults(
                 env_id="leopard/HalfCheetah-v4",
+                task=("Run forward (to the right) as fast as possible, without wasting effort."),
                 horizon=1000,
                 fragment_length=32,
                 rollout_steps=2_000_000,
@@ -181,6 +193,7 @@ ENV_DEFAULTS: Mapping[str, EnvDefaults] = MappingProxyType(
             ),
             EnvDefaults(
                 env_id="leopard/HalfCheetah-v5",
+                task=("Run forward (to the right) as fast as possible, without wasting effort."),
                 horizon=1000,
                 fragment_length=32,
                 rollout_steps=2_000_000,
@@ -191,6 +204,10 @@ ENV_DEFAULTS: Mapping[str, EnvDefaults] = MappingProxyType(
             ),
             EnvDefaults(
                 env_id="leopard/Ant-v4",
+                task=(
+                    "Walk forward (to the right, away from the start) as fast as possible, staying "
+                    "upright."
+                ),
                 horizon=1000,
                 fragment_length=32,
                 rollout_steps=4_000_000,

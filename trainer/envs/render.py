@@ -1,8 +1,10 @@
 """Re-render any recorded fragment from a trajectory's arrays alone (no policy, any process).
 
-One function per env family: MuJoCo restores ``qpos``/``qvel`` and renders the tracking camera
-with ``mujoco.Renderer``; Box2D resets with the recorded seed and replays the actions; toy-text
-draws the recorded cells. Kept simple and exact; callers add their own caching.
+One function per paper env family: MuJoCo restores ``qpos``/``qvel`` and renders the tracking
+camera with ``mujoco.Renderer``; Box2D resets with the recorded seed and replays the actions;
+toy-text draws the recorded cells. Every other env goes by its trajectory's render arrays
+(`trainer.envs.render_generic`: captured frames, MuJoCo state or replay), letterboxed to the
+asked size. Kept simple and exact; callers add their own caching.
 """
 
 from __future__ import annotations
@@ -15,12 +17,13 @@ import numpy as np
 from PIL import Image
 
 from trainer.envs.defaults import env_defaults
+from trainer.envs.ref import EnvRef
 
 Frames = list[np.ndarray]
 
 
 def render_fragment(
-    env_id: str,
+    env: EnvRef | str,
     arrays: Mapping[str, np.ndarray],
     start: int,
     length: int,
@@ -31,7 +34,7 @@ def render_fragment(
     """Frames of the states ``start .. start + length`` of a recorded trajectory.
 
     Args:
-        env_id: a leopard env id.
+        env: the env (an `EnvRef`, or a leopard env id).
         arrays: the trajectory in the npz format (``observations [T+1, ...]``,
             ``actions [T, ...]`` and the env's ``render_<name>`` arrays).
         start: index of the first state shown, ``0 <= start``.
@@ -46,7 +49,9 @@ def render_fragment(
         ValueError: for an unknown env, a window outside the trajectory, a bad frame size or
             a missing array.
     """
-    env_defaults(env_id)  # a clear error for unknown ids
+    ref = EnvRef(env) if isinstance(env, str) else env
+    if not ref.is_generic:
+        env_defaults(ref.id)  # a clear error for unknown ids
     if width < 1 or height < 1:
         raise ValueError(f"width and height must be >= 1, got {width}x{height}")
     for key in ("observations", "actions"):
@@ -57,8 +62,13 @@ def render_fragment(
         raise ValueError(
             f"fragment [{start}, {start + length}] lies outside the trajectory's {n_steps} steps"
         )
-    family = env_id.split("/", 1)[1].split("-", 1)[0]
-    frames = _RENDERERS[family](env_id, arrays, start, length, width, height)
+    if ref.is_generic:
+        from trainer.envs.render_generic import letterbox, render_generic
+
+        frames = render_generic(ref, arrays, start, length)
+        return np.stack([letterbox(frame, width, height) for frame in frames])
+    family = ref.id.split("/", 1)[1].split("-", 1)[0]
+    frames = _RENDERERS[family](ref.id, arrays, start, length, width, height)
     return np.stack([_resize(frame, width, height) for frame in frames])
 
 
