@@ -11,12 +11,28 @@ from __future__ import annotations
 
 import hashlib
 import importlib
+import os
+import sys
 import json
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import gymnasium
+
+
+def import_env_module(module: str) -> Any:
+    """Import ``module``, also from the current directory (where a person's own env file
+    lies; the ``leopard`` script, unlike ``python -m``, does not search it)."""
+    try:
+        return importlib.import_module(module)
+    except ModuleNotFoundError as error:
+        here = os.getcwd()
+        if error.name != module.split(".")[0] or here in sys.path:
+            raise
+        sys.path.append(here)
+        return importlib.import_module(module)
+
 
 RenderPath = Literal["render_state", "mujoco_state", "replay", "frames"]
 RENDER_PATHS: tuple[RenderPath, ...] = ("render_state", "mujoco_state", "replay", "frames")
@@ -72,9 +88,11 @@ class EnvRef:
     def load(self) -> None:
         """Import ``package`` and register ``entry_point``, so ``gymnasium.make(id)`` works."""
         if self.package:
-            importlib.import_module(self.package)
+            import_env_module(self.package)
         if self.entry_point and self.id not in gymnasium.registry:
-            gymnasium.register(id=self.id, entry_point=self.entry_point)
+            module, name = self.entry_point.split(":", 1)
+            creator = getattr(import_env_module(module), name)
+            gymnasium.register(id=self.id, entry_point=creator)
 
     def make(self, **extra: Any) -> gymnasium.Env[Any, Any]:
         """A new instance; ``extra`` (e.g. ``render_mode``) goes with the kwargs."""

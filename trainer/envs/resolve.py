@@ -3,7 +3,7 @@ an `EnvRef`, with every check that can fail made first, each failing with one li
 
 ``--env`` takes one of the paper's ``leopard/...`` ids, any registered gymnasium id (after
 importing ``--env-package``), gymnasium's ``module:EnvId`` form, or a ``package.module:ClassName``
-entry point (registered under the id ``package.module/ClassName``). The env is made once to
+entry point (registered under the id ``package-module/ClassName``). The env is made once to
 check its kwargs, spaces and ``rgb_array`` rendering, and to choose how its clips are drawn.
 """
 
@@ -22,7 +22,7 @@ from gymnasium import spaces
 import trainer.envs  # noqa: F401  (registers the leopard envs)
 from trainer.envs.defaults import ENV_DEFAULTS
 from trainer.envs.generic import FixedHorizon, needs_flattening
-from trainer.envs.ref import EnvRef, RenderPath
+from trainer.envs.ref import EnvRef, RenderPath, import_env_module
 
 # Steps of the determinism check (two fresh instances, the same seed and actions).
 REPLAY_CHECK_STEPS = 64
@@ -48,9 +48,9 @@ def parse_kwargs(text: str | None) -> dict[str, Any]:
     return value
 
 
-def _import(module: str, what: str) -> None:
+def _import(module: str, what: str) -> Any:
     try:
-        importlib.import_module(module)
+        return import_env_module(module)
     except Exception as error:  # an env package may fail in any way while importing
         raise EnvError(f"{what}: cannot import {module!r}: {error}") from None
 
@@ -79,15 +79,16 @@ def locate(spec: str, package: str | None) -> tuple[str, str | None, str | None]
     module, name = spec.split(":", 1)
     if package and package != module:
         raise EnvError(f"--env {spec} names the module {module!r}; leave out --env-package")
-    _import(module, f"--env {spec}")
+    imported = _import(module, f"--env {spec}")
     if name in gym.registry:
         return name, None, module  # gymnasium's "module:EnvId" form
-    target = getattr(importlib.import_module(module), name, None)
+    target = getattr(imported, name, None)
     if not callable(target):
         raise EnvError(
             f"--env {spec}: module {module!r} registers no env {name!r} and has no class {name!r}"
         )
-    return f"{module}/{name}", spec, None
+    # gymnasium ids allow no dots in a namespace
+    return f"{module.replace('.', '-')}/{name}", spec, None
 
 
 def space_problem(space: gym.Space[Any], *, observation: bool) -> str | None:

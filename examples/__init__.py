@@ -1,0 +1,1 @@
+"""Examples: small environments taught end to end (README "Teach your own environment")."""
