@@ -13,7 +13,7 @@ Teach it with the synthetic oracle, from the repository root::
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
@@ -33,7 +33,7 @@ class ReachTarget(gym.Env[np.ndarray, int]):
         size: half the table's width; positions lie in ``[-size, size]^2``.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 10}
 
     def __init__(self, render_mode: str | None = None, size: float = 1.0) -> None:
         if size <= 0:

@@ -18,22 +18,30 @@ from tests.support.server_process import ServerProcess
 ROOT = Path(__file__).resolve().parents[2]
 
 # (arguments after --env, words the one line must contain)
+# fmt: off
 CASES = {
     "unknown id": (["CartPoel-v1"], ["unknown env 'CartPoel-v1'", "CartPole-v1"]),
-    "module that fails to import": (["no_such_module.envs:Thing"], ["cannot import", "no_such_module"]),
+    "module that fails to import": (
+        ["no_such_module.envs:Thing"], ["cannot import", "no_such_module"]
+    ),
     "class missing from its module": (["examples.reach:NoSuchEnv"], ["has no class 'NoSuchEnv'"]),
     "unsupported space": (
         ["tests.support.any_envs:TextObservations"],
         ["unsupported observation space", "Text"],
     ),
-    "no rgb_array rendering": (["tests.support.any_envs:NoFrames", "--horizon", "10"], ["rgb_array"]),
-    "kwargs not JSON": (["CartPole-v1", "--env-kwargs", "{gravity: 1}"], ["--env-kwargs is not valid JSON"]),
+    "no rgb_array rendering": (
+        ["tests.support.any_envs:NoFrames", "--horizon", "10"], ["rgb_array"]
+    ),
+    "kwargs not JSON": (
+        ["CartPole-v1", "--env-kwargs", "{gravity: 1}"], ["--env-kwargs is not valid JSON"]
+    ),
     "kwargs the env rejects": (
         ["CartPole-v1", "--env-kwargs", '{"gravity_of_mars": 3.7}'],
         ["CartPole-v1 rejected --env-kwargs", "gravity_of_mars"],
     ),
     "no horizon": (["examples.reach:ReachTarget"], ["no max_episode_steps", "--horizon"]),
-}  # fmt: skip
+}
+# fmt: on
 
 
 def leopard(*args: str, token: str | None = None) -> subprocess.CompletedProcess[str]:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
@@ -27,13 +27,13 @@ class NoisyReach(ReachTarget):
 class NoFrames(ReachTarget):
     """Renders only for people at a screen: no ``rgb_array``."""
 
-    metadata = {"render_modes": ["human"], "render_fps": 10}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["human"], "render_fps": 10}
 
 
 class TextObservations(gym.Env[str, int]):
     """An observation space LEOPARD cannot learn from."""
 
-    metadata = {"render_modes": ["rgb_array"]}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"]}
 
     def __init__(self, render_mode: str | None = None) -> None:
         self.observation_space = spaces.Text(8)
@@ -51,7 +51,7 @@ class DictGrid(gym.Env[dict[str, Any], np.ndarray]):
     """Dict observations (a Box and a Discrete part) and MultiDiscrete actions: the Box part
     moves by the first action part; reward for matching the Discrete part with the second."""
 
-    metadata = {"render_modes": ["rgb_array"]}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"]}
 
     def __init__(self, render_mode: str | None = None) -> None:
         self.render_mode = render_mode
@@ -89,7 +89,7 @@ class PixelLamp(gym.Env[np.ndarray, np.ndarray]):
     """Image observations (uint8 16x16x3) and MultiBinary actions: switching on the lamps that
     are lit in the picture pays."""
 
-    metadata = {"render_modes": ["rgb_array"]}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"]}
 
     def __init__(self, render_mode: str | None = None) -> None:
         self.render_mode = render_mode

@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import hashlib
 import importlib
+import json
 import os
 import sys
-import json
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal

@@ -10,7 +10,6 @@ check its kwargs, spaces and ``rgb_array`` rendering, and to choose how its clip
 from __future__ import annotations
 
 import difflib
-import importlib
 import json
 from collections.abc import Mapping
 from typing import Any
