@@ -65,7 +65,7 @@ def render_fragment(
     if ref.is_generic:
         from trainer.envs.render_generic import letterbox, render_generic
 
-        frames = render_generic(ref, arrays, start, length)
+        frames = render_generic(ref, arrays, start, length, size=(width, height))
         return np.stack([letterbox(frame, width, height) for frame in frames])
     family = ref.id.split("/", 1)[1].split("-", 1)[0]
     frames = _RENDERERS[family](ref.id, arrays, start, length, width, height)

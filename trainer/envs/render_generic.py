@@ -44,13 +44,14 @@ def letterbox(frame: np.ndarray, width: int, height: int) -> np.ndarray:
 
 
 def render_generic(
-    env: EnvRef, arrays: Mapping[str, np.ndarray], start: int, length: int
+    env: EnvRef, arrays: Mapping[str, np.ndarray], start: int, length: int, *, size: tuple[int, int]
 ) -> list[np.ndarray]:
-    """Frames (any size) of states ``start .. start + length`` by the trajectory's path."""
+    """Frames of states ``start .. start + length`` by the trajectory's path; MuJoCo draws them
+    at ``size`` (width, height), the other paths at the env's own size."""
     if "render_frames" in arrays:
         return list(np.asarray(arrays["render_frames"])[start : start + length + 1])
     if "render_qpos" in arrays:
-        return render_mujoco_state(env, arrays, start, length)
+        return render_mujoco_state(env, arrays, start, length, size=size)
     if "render_seed" in arrays:
         return replay(env, arrays, start, length)
     raise ValueError(
@@ -67,9 +68,15 @@ def _make_rendering(env: EnvRef, **size: int) -> Any:
 
 
 def render_mujoco_state(
-    env: EnvRef, arrays: Mapping[str, np.ndarray], start: int, length: int
+    env: EnvRef,
+    arrays: Mapping[str, np.ndarray],
+    start: int,
+    length: int,
+    *,
+    size: tuple[int, int] | None = None,
 ) -> list[np.ndarray]:
-    """Restore each recorded MuJoCo state and draw it with the env's own camera."""
+    """Restore each recorded MuJoCo state and draw it with the env's own camera, at ``size``
+    (width, height; None: the env's default)."""
     import mujoco
 
     qpos = _require(arrays, "render_qpos")
@@ -77,9 +84,14 @@ def render_mujoco_state(
         raise ValueError(
             f"fragment [{start}, {start + length}] lies outside the {len(qpos)} stored states"
         )
-    instance = _make_rendering(env)
+    dimensions = {} if size is None else {"width": size[0], "height": size[1]}
+    instance = _make_rendering(env, **dimensions)
     try:
-        instance.reset(seed=0)  # gymnasium renders only after a reset
+        # gymnasium renders only after a reset, and places a free camera without a configured
+        # look-at point from the bodies' positions at the first render: drawing the seed-0
+        # initial state first puts it in the same place in every process.
+        instance.reset(seed=0)
+        instance.render()
         inner = instance.unwrapped
         model, data = inner.model, inner.data
         frames = []
@@ -125,8 +137,11 @@ def replay(
                     f"replaying {env.id} from seed {seed} diverged from the recorded "
                     f"observations at step {t}: the env does not replay deterministically"
                 )
+            # Every state is drawn, also those before the fragment: drawing may age what the
+            # picture shows (BipedalWalker's lidar, LunarLander's exhaust), not the dynamics.
+            frame = np.asarray(instance.render()).copy()
             if t >= start:
-                frames.append(np.asarray(instance.render()).copy())
+                frames.append(frame)
             if t < start + length:
                 observation, *_ = instance.step(actions[t])
         return frames
