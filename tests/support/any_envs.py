@@ -33,7 +33,7 @@ class NoFrames(ReachTarget):
 class TextObservations(gym.Env[str, int]):
     """An observation space LEOPARD cannot learn from."""
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"]}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 10}
 
     def __init__(self, render_mode: str | None = None) -> None:
         self.observation_space = spaces.Text(8)
@@ -51,7 +51,7 @@ class DictGrid(gym.Env[dict[str, Any], np.ndarray]):
     """Dict observations (a Box and a Discrete part) and MultiDiscrete actions: the Box part
     moves by the first action part; reward for matching the Discrete part with the second."""
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"]}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 10}
 
     def __init__(self, render_mode: str | None = None) -> None:
         self.render_mode = render_mode
@@ -89,7 +89,7 @@ class PixelLamp(gym.Env[np.ndarray, np.ndarray]):
     """Image observations (uint8 16x16x3) and MultiBinary actions: switching on the lamps that
     are lit in the picture pays."""
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"]}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 10}
 
     def __init__(self, render_mode: str | None = None) -> None:
         self.render_mode = render_mode
@@ -99,7 +99,7 @@ class PixelLamp(gym.Env[np.ndarray, np.ndarray]):
 
     def _image(self) -> np.ndarray:
         image = np.zeros((16, 16, 3), np.uint8)
-        image[..., :] = self._lit * 255
+        image[..., :] = self._lit.astype(np.uint8) * 255
         return image
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> Any:
