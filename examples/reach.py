@@ -13,7 +13,7 @@ Teach it with the synthetic oracle, from the repository root::
 
 from __future__ import annotations
 
-from typing import Any, ClassVar
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -33,7 +33,7 @@ class ReachTarget(gym.Env[np.ndarray, int]):
         size: half the table's width; positions lie in ``[-size, size]^2``.
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 10}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}  # noqa: RUF012 (gymnasium's)
 
     def __init__(self, render_mode: str | None = None, size: float = 1.0) -> None:
         if size <= 0:
@@ -41,7 +41,7 @@ class ReachTarget(gym.Env[np.ndarray, int]):
         self.render_mode = render_mode
         self.size = float(size)
         self.observation_space = spaces.Box(-self.size, self.size, shape=(4,), dtype=np.float32)
-        self.action_space = spaces.Discrete(len(MOVES))
+        self.action_space = spaces.Discrete(len(MOVES))  # type: ignore[assignment]
         self._dot = np.zeros(2, dtype=np.float32)
         self._target = np.zeros(2, dtype=np.float32)
 

@@ -164,7 +164,9 @@ class RewardNet(nn.Module):
             observation_space
         )
         self.image_encoder = (
-            ImageEncoder(tuple(observation_space.shape)) if is_image(observation_space) else None
+            ImageEncoder(tuple(observation_space.shape or ()))
+            if is_image(observation_space)
+            else None
         )
         self.register_buffer("obs_mean", torch.zeros(obs_width))
         self.register_buffer("obs_var", torch.ones(obs_width))

@@ -72,7 +72,7 @@ class FixedHorizon(gym.Wrapper[Any, Any, Any, Any]):
         observation, reward, terminated, inner_truncated, info = self.env.step(action)
         if (terminated or inner_truncated) and not truncated:
             self._final = observation
-            self._final_render = dict(info.get("render_state", {}))
+            self._final_render = dict(info.get("render_state") or {})  # type: ignore[call-overload]
         return observation, reward, False, truncated, info
 
     @property

@@ -161,7 +161,7 @@ class EnvRef:
             entry_point=entry_point,
             package=env_package,
             horizon=horizon,
-            render_path=render_path,  # type: ignore[arg-type]
+            render_path=render_path,
         )
 
 
