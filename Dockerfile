@@ -14,14 +14,14 @@ ENV PIP_EXTRA_INDEX_URL=${PIP_EXTRA_INDEX_URL} \
 
 WORKDIR /app
 RUN pip install "torch==2.13.0"
-COPY pyproject.toml README.md ./
+COPY pyproject.toml README.md constraints.txt ./
 COPY leopard ./leopard
 COPY server ./server
 COPY trainer ./trainer
 COPY webui ./webui
 COPY oracle ./oracle
 COPY migrations ./migrations
-RUN pip install .
+RUN pip install -c constraints.txt .
 
 VOLUME ["/data"]
 ENTRYPOINT ["leopard"]

@@ -29,13 +29,13 @@ ensure_debian_packages() {
 
 ensure_venv() {
   local stamp="$VENV/.leopard-installed"
-  local want; want="$(sha256sum pyproject.toml | cut -d' ' -f1)"
+  local want; want="$(cat pyproject.toml constraints.txt | sha256sum | cut -d' ' -f1)"
   if [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ]; then return 0; fi
   [ -x "$VENV/bin/python" ] || { log "creating $VENV"; "$PYTHON" -m venv "$VENV"; }
   log "installing torch $TORCH_VERSION (CPU) and the project with its dev extra"
   "$VENV/bin/pip" install -q --upgrade pip
   "$VENV/bin/pip" install -q "torch==$TORCH_VERSION"
-  "$VENV/bin/pip" install -q -e ".[dev]"
+  "$VENV/bin/pip" install -q -c constraints.txt -e ".[dev]"   # exact versions: constraints.txt
   echo "$want" > "$stamp"
 }
 

@@ -57,7 +57,7 @@ def trajectory(session: Session, row: Trajectory, env_name: str) -> TrajectoryPu
 
 def _names(session: Session, labeller_ids: set[int]) -> dict[int, str]:
     rows = session.execute(select(Labeller.id, Labeller.name).where(Labeller.id.in_(labeller_ids)))
-    return dict(rows.all())
+    return {labeller_id: name for labeller_id, name in rows.all()}
 
 
 def demonstrations(
@@ -66,7 +66,8 @@ def demonstrations(
     """Many demonstrations at once: two lookups in all, not two per row."""
     names = _names(session, {row.uploader_id for row in rows})
     blob_ids = {row.blob_id for row in rows}
-    digests = dict(session.execute(select(Blob.id, Blob.sha256).where(Blob.id.in_(blob_ids))).all())
+    digest_rows = session.execute(select(Blob.id, Blob.sha256).where(Blob.id.in_(blob_ids))).all()
+    digests: dict[int, str] = {blob_id: sha256 for blob_id, sha256 in digest_rows}
     return [
         DemonstrationPublic(
             id=row.id,

@@ -63,8 +63,9 @@ class _Exporter:
 
     def __init__(self, session: Session, env: Env) -> None:
         self.env = env
-        self.names = dict(session.execute(select(Labeller.id, Labeller.name)).all())
-        self.roles = dict(session.execute(select(Labeller.name, Labeller.role)).all())
+        labellers = session.execute(select(Labeller.id, Labeller.name, Labeller.role)).all()
+        self.names: dict[int, str] = {labeller_id: name for labeller_id, name, _role in labellers}
+        self.roles: dict[str, str] = {name: role for _id, name, role in labellers}
         self.rows = {
             "trajectories": _ordered(session, Trajectory, Trajectory.env_id == env.id),
             "queries": _ordered(session, Query, Query.env_id == env.id),

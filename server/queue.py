@@ -180,11 +180,10 @@ def update_queries(*, session: Session, body: QueryUpdate) -> QueryUpdateResult:
     # Leases first, then queries: the order answers lock them in, so no deadlock.
     if withdraw:
         session.execute(delete(Lease).where(Lease.query_id.in_(withdraw)))
-    known = dict(
-        session.execute(
-            select(Query.id, Query.is_open).where(Query.id.in_(ids)).with_for_update()
-        ).all()
-    )
+    rows_known = session.execute(
+        select(Query.id, Query.is_open).where(Query.id.in_(ids)).with_for_update()
+    ).all()
+    known: dict[int, bool] = {query_id: is_open for query_id, is_open in rows_known}
     missing = sorted(ids - set(known))
     if missing:
         raise NotFound(f"no queries with ids {missing}")

@@ -15,7 +15,7 @@ from server.schemas import (
     PreferencePublic,
     RankingPublic,
 )
-from trainer.daemon.ledger import FeedbackLedger, StoredPreference
+from trainer.daemon.ledger import RETRACTED, FeedbackLedger, StoredPreference
 
 NOW = datetime(2026, 1, 1, tzinfo=UTC)
 
@@ -129,3 +129,29 @@ def test_save_and_load_round_trip(tmp_path: Path) -> None:
         np.testing.assert_array_equal(
             loaded.demonstrations[demo_id][1]["observations"], arrays["observations"]
         )
+
+
+def test_a_changed_answer_replaces_the_old_one_in_its_slot() -> None:
+    ledger = replay([preference(1, 1, "a"), preference(2, 2, "b"), preference(3, 1, "equal")])
+    assert [(p.answer_id, p.choice) for p in ledger.preferences] == [(1, "equal"), (2, "b")]
+    assert ledger.counts()["preferences_equal"] == 1 and ledger.counts()["answers"] == 2
+
+
+def test_a_retracted_answer_keeps_its_slot_and_counts_for_nothing() -> None:
+    items = [preference(1, 1, "a"), preference(2, 2, "b"), preference(3, 3, "a")]
+    ledger = replay([*items, FeedbackItem(cursor=4, kind="preference_retracted", answer_id=2)])
+    assert [(p.answer_id, p.choice) for p in ledger.preferences] == [
+        (1, "a"),
+        (2, RETRACTED),
+        (3, "a"),
+    ]
+    assert ledger.live_answers() == 2 and ledger.live_answers(start=1) == 1
+    assert ledger.counts()["answers"] == 2 and ledger.counts()["preferences_strict"] == 2
+
+
+def test_changes_survive_a_save_and_load(tmp_path: Path) -> None:
+    ledger = replay([preference(1, 1, "a"), preference(2, 2, "b")])
+    ledger.save(tmp_path)
+    loaded = FeedbackLedger.load(tmp_path)
+    loaded.apply(preference(3, 2, "a"), demo_arrays)  # the slot index is rebuilt on load
+    assert [(p.answer_id, p.choice) for p in loaded.preferences] == [(1, "a"), (2, "a")]

@@ -7,7 +7,7 @@ import threading
 import numpy as np
 import pytest
 
-from server.client import LeopardClient
+from server.client import LeopardAPIError, LeopardClient
 from server.schemas import Choice
 from tests.support.server_process import ServerProcess
 from trainer.daemon.config import WaitPolicy
@@ -199,3 +199,52 @@ def test_answers_outside_the_pool_are_listed_but_not_trained_on() -> None:
         {"answer_id": 1, "query_id": 1, "better": [11, 2, 4], "worse": [10, 0, 4]}
     ]
     assert (summary["foreign"], summary["skipped"], summary["equal"]) == ([2], [3], [])
+
+
+def test_the_loop_trains_on_answers_as_changed_and_they_are_fixed_from_then_on(
+    module_server: ServerProcess,
+) -> None:
+    labeller = module_server.client(module_server.token("labeller"))
+    connection_ = connection(module_server, "changed")
+    pool = [walk(5), walk(6), walk(7)]
+    ids = connection_.upload_trajectories(pool, iteration=0)
+    pairs = [(Fragment(0, 0, 4), Fragment(1, 0, 4)), (Fragment(1, 2, 4), Fragment(2, 2, 4))]
+    pairs.append((Fragment(2, 0, 4), Fragment(0, 5, 4)))
+    refs = [
+        ((ids[a.trajectory_index], a.start, 4), (ids[b.trajectory_index], b.start, 4))
+        for a, b in pairs
+    ]
+    connection_.create_queries(refs, iteration=1)
+    answers = []
+    for _ in pairs:
+        lease = labeller.lease_query(env=connection_.env)
+        assert lease is not None
+        answers.append(labeller.answer_query(lease.query_id, "a", seconds=0.5))
+    by_fragment = {labeller.get_query(a.query_id).fragment_a.trajectory_id: a for a in answers}
+    changed, retracted = by_fragment[ids[0]], by_fragment[ids[1]]
+    labeller.change_answer(changed.id, "b")
+    labeller.retract_answer(retracted.id)
+    source = ServerFeedbackSource(
+        connection_,
+        ledger=FeedbackLedger(),
+        delivered=0,
+        trajectory_ids=lambda: ids,
+        iteration=lambda: 1,
+        wait=WaitPolicy(min_answers=2, poll_seconds=0.05),
+        status=StatusReporter(lambda status: None, show_bar=False, min_interval=0),
+    )
+    preferences = source.preferences(pool, pairs)  # same queries: idempotent, no new ones
+    # The change is trained on, the retracted answer is not; the third stays as given.
+    assert {(p.a, p.b, p.choice) for p in preferences} == {
+        (pairs[0][0], pairs[0][1], "b"),
+        (pairs[2][0], pairs[2][1], "a"),
+    }
+    assert source.ledger.counts()["answers"] == 2
+    # What the loop has is now fixed: the labeller can no longer change or take it back.
+    for attempt in (
+        lambda: labeller.change_answer(changed.id, "a"),
+        lambda: labeller.retract_answer(changed.id),
+    ):
+        with pytest.raises(LeopardAPIError) as refused:
+            attempt()
+        assert refused.value.status_code == 409

@@ -1,13 +1,16 @@
 """Everything the feedback feed has said so far, folded into the current state of feedback.
 
-The server's feed is an append-only log (preferences, demonstrations, deletions, rankings); the
-ledger replays it: a deleted demonstration disappears, a newer ranking of a polarity supersedes
-the older one. Together with the cursor it is part of every checkpoint, so a resumed daemon
+The server's feed is an append-only log (answers, answer changes and retractions,
+demonstrations, deletions, rankings); the ledger replays it: a changed answer replaces the old one
+in place, a retracted one stays in its slot marked ``"retracted"`` (so positions handed to the loop
+never shift), a deleted demonstration disappears, a newer ranking of a polarity supersedes the
+older one. Together with the cursor it is part of every checkpoint, so a resumed daemon
 continues the feed exactly where its checkpoint left off and loses nothing.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -22,6 +25,8 @@ from trainer.types import Polarity
 
 FetchArrays = Callable[[int], dict[str, np.ndarray]]
 
+RETRACTED = "retracted"  # the choice of an answer its labeller took back
+
 
 @dataclass(frozen=True)
 class StoredPreference:
@@ -31,7 +36,7 @@ class StoredPreference:
         answer_id: the server's answer id (unique; the feed orders them).
         query_id: the query it answers.
         fragment_a, fragment_b: ``(trajectory_id, start, length)`` on the server.
-        choice: ``"a"``, ``"b"``, ``"equal"`` or ``"skip"``.
+        choice: ``"a"``, ``"b"``, ``"equal"``, ``"skip"`` or ``"retracted"``.
     """
 
     answer_id: int
@@ -62,7 +67,8 @@ class FeedbackLedger:
 
     Attributes:
         cursor: the feed position everything up to which is folded in.
-        preferences: every answer, in feed order (skips included; they carry no order).
+        preferences: every answer, in the feed order of its first version (skips included;
+            they carry no order; retracted ones keep their slot).
         demonstrations: demonstration id -> (polarity, arrays in the npz format).
         rankings: polarity -> tiers of demonstration ids, best first (the newest ranking).
     """
@@ -71,6 +77,10 @@ class FeedbackLedger:
     preferences: list[StoredPreference] = field(default_factory=list)
     demonstrations: dict[int, tuple[Polarity, dict[str, np.ndarray]]] = field(default_factory=dict)
     rankings: dict[Polarity, list[list[int]]] = field(default_factory=dict)
+    _slot: dict[int, int] = field(default_factory=dict, init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        self._slot = {p.answer_id: i for i, p in enumerate(self.preferences)}
 
     def apply(self, item: FeedbackItem, fetch_demonstration: FetchArrays) -> None:
         """Fold one feed item in and move the cursor past it.
@@ -82,7 +92,9 @@ class FeedbackLedger:
         if item.cursor <= self.cursor:
             raise ValueError(f"feed went backwards: item {item.cursor} after cursor {self.cursor}")
         if item.kind == "preference" and item.preference is not None:
-            self.preferences.append(StoredPreference.from_public(item.preference))
+            self.record(StoredPreference.from_public(item.preference))
+        elif item.kind == "preference_retracted" and item.answer_id is not None:
+            self.retract(item.answer_id)
         elif item.kind == "demonstration" and item.demonstration is not None:
             demo = item.demonstration
             self.demonstrations[demo.id] = (demo.polarity, fetch_demonstration(demo.id))
@@ -93,6 +105,25 @@ class FeedbackLedger:
         else:
             raise ValueError(f"feed item {item.cursor} of kind {item.kind!r} carries no payload")
         self.cursor = item.cursor
+
+    def record(self, answer: StoredPreference) -> None:
+        """A new answer is appended; a changed one replaces its earlier version in place."""
+        slot = self._slot.get(answer.answer_id)
+        if slot is None:
+            self._slot[answer.answer_id] = len(self.preferences)
+            self.preferences.append(answer)
+        else:
+            self.preferences[slot] = answer
+
+    def retract(self, answer_id: int) -> None:
+        """Mark an answer as taken back (unknown ids: retracted before we saw them)."""
+        slot = self._slot.get(answer_id)
+        if slot is not None:
+            self.preferences[slot] = dataclasses.replace(self.preferences[slot], choice=RETRACTED)
+
+    def live_answers(self, start: int = 0) -> int:
+        """Answers from position ``start`` on that were not taken back."""
+        return sum(p.choice != RETRACTED for p in self.preferences[start:])
 
     def demonstration_ids(self, polarity: Polarity) -> list[int]:
         """Ids of the current demonstrations of one polarity, oldest first."""
@@ -106,7 +137,7 @@ class FeedbackLedger:
 
     def counts(self) -> dict[str, int]:
         """How much feedback of each kind the ledger holds."""
-        choices = [p.choice for p in self.preferences]
+        choices = [p.choice for p in self.preferences if p.choice != RETRACTED]
         return {
             "answers": len(choices),
             "preferences_strict": sum(c in ("a", "b") for c in choices),

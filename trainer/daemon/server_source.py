@@ -19,7 +19,7 @@ import numpy as np
 from server.client import LeopardClient
 from trainer.daemon.config import WaitPolicy
 from trainer.daemon.keys import idempotency_key
-from trainer.daemon.ledger import FeedbackLedger, StoredPreference
+from trainer.daemon.ledger import RETRACTED, FeedbackLedger, StoredPreference
 from trainer.daemon.retry import RetryPolicy, call_with_retry
 from trainer.daemon.status import StatusReporter
 from trainer.interrupt import StopRequested
@@ -113,9 +113,9 @@ class ServerFeedback:
         """Fold everything the feed holds beyond the ledger's cursor into it.
 
         Returns:
-            How many answers (preferences, skips included) were new.
+            How many answers (preferences, skips included) were new, less those taken back.
         """
-        before = len(ledger.preferences)
+        before = ledger.live_answers()
         while True:
             request = functools.partial(
                 self.client.feedback, self.env, after=ledger.cursor, limit=FEED_PAGE
@@ -126,7 +126,28 @@ class ServerFeedback:
             # The feed may skip positions (other envs' items); its next cursor is past them.
             ledger.cursor = max(ledger.cursor, page.next_cursor)
             if not page.has_more:
-                return len(ledger.preferences) - before
+                return ledger.live_answers() - before
+
+    def consume(
+        self, answers: Sequence[StoredPreference], *, iteration: int
+    ) -> list[StoredPreference]:
+        """Tell the server these answers are trained on now; returns their current versions.
+
+        From here on the server refuses to change or retract them, so what the loop trains on
+        is what the labeller sees in their history. Answers taken back meanwhile are left out.
+        """
+        if not answers:
+            return []
+        ids = [answer.answer_id for answer in answers]
+        request = functools.partial(
+            self.client.consume_feedback,
+            self.env,
+            run=self.run,
+            iteration=iteration,
+            answer_ids=ids,
+        )
+        consumed = self.call("feedback consumption", request)
+        return [StoredPreference.from_public(p) for p in consumed.preferences]
 
     def _demonstration_arrays(self, demonstration_id: int) -> dict[str, np.ndarray]:
         return self.call(
@@ -159,7 +180,7 @@ class ServerFeedback:
         """
         while True:
             self.pull(ledger)
-            new = len(ledger.preferences) - answers_before
+            new = ledger.live_answers(answers_before)
             if policy.mode == "answers":
                 wanted = policy.min_answers
                 fraction = 1.0 if wanted == 0 else min(new / wanted, 1.0)
@@ -235,7 +256,14 @@ class ServerFeedbackSource:
             progress=lambda fraction, line: self.status.progress(fraction, message=line),
         )
         self._pulled = True
-        fresh = self.ledger.preferences[self.delivered :]
+        waiting = [p for p in self.ledger.preferences[self.delivered :] if p.choice != RETRACTED]
+        fresh = self.server.consume(waiting, iteration=iteration)
+        kept = {answer.answer_id for answer in fresh}
+        for answer in waiting:
+            if answer.answer_id not in kept:
+                self.ledger.retract(answer.answer_id)
+        for answer in fresh:
+            self.ledger.record(answer)
         self.delivered = len(self.ledger.preferences)
         index_of = {trajectory_id: i for i, trajectory_id in enumerate(ids)}
         return [p for p in (_to_preference(a, index_of) for a in fresh) if p is not None]
@@ -273,6 +301,8 @@ class ServerFeedbackSource:
         own = set(self.trajectory_ids())
         summary: dict[str, Any] = {"preferences": [], "equal": [], "skipped": [], "foreign": []}
         for answer in self.ledger.preferences[: self.delivered]:
+            if answer.choice == RETRACTED:
+                continue
             if answer.fragment_a[0] not in own or answer.fragment_b[0] not in own:
                 summary["foreign"].append(answer.answer_id)
             elif answer.choice in ("equal", "skip"):
