@@ -4,11 +4,29 @@
 together. Each child runs in its own session so a Ctrl-C reaches only this supervisor, which then
 stops the children in reverse start order (the server last, so the others can finish talking to
 it).
+
+What a child's end means:
+
+- exit 0: it finished (``until_exit_of`` names the one whose end ends the run);
+- exit 2 (`EXIT_BAD_INPUT`): a mistake of the operator that no restart cures (an unknown env, a
+  bad flag, a database URL that does not work). Everything stops at once, the child's last line
+  is repeated on stderr and the supervisor returns 2;
+- anything else (a crash, a signal): with ``restart``, it is started again after a growing delay
+  (1, 2, 4 ... 10 s). A child that dies `max_restarts` + 1 times without running `STABLE_AFTER_S`
+  in between is crash-looping: the supervisor gives up and returns 1.
+
+Children never outlive the supervisor: each one is started with Linux's ``PR_SET_PDEATHSIG`` set
+to SIGKILL, so the kernel kills it when the supervisor dies, however that happens (SIGKILL and a
+closed terminal included). A pipe the children watch would need every child's cooperation; the
+death signal needs none. The signal fires when the *thread* that started the child ends, so
+children are only ever started from the thread that calls `Supervisor.run`.
 """
 
 from __future__ import annotations
 
 import contextlib
+import ctypes
+import ctypes.util
 import os
 import signal
 import subprocess
@@ -20,6 +38,11 @@ from dataclasses import dataclass, field
 from typing import IO
 
 STOP_TIMEOUT_S = 15.0
+EXIT_BAD_INPUT = 2
+# A child that ran this long before dying was not crash-looping: its restart count starts over.
+STABLE_AFTER_S = 60.0
+MAX_BACKOFF_S = 10.0
+PR_SET_PDEATHSIG = 1
 
 
 @dataclass(frozen=True)
@@ -29,7 +52,7 @@ class ProcessSpec:
     Attributes:
         name: short name used as the log prefix.
         argv: the command line.
-        restart: restart it when it dies by a signal or with a non-zero exit code.
+        restart: restart it when it dies by a signal or with a non-zero exit code other than 2.
         env: extra environment variables.
         ready: polled after start until it returns True (or the process dies), before the next
             process starts, so that clients start after their server answers.
@@ -50,7 +73,34 @@ class ProcessSpec:
 class _Child:
     spec: ProcessSpec
     process: subprocess.Popen[bytes]
-    restarts: int = 0
+    started_at: float
+    restarts: int = 0  # restarts since it last ran stably
+    restart_at: float | None = None  # when a dead child is due to start again
+    last_line: str = ""
+    pump: threading.Thread | None = None
+
+
+class _Finished(Exception):
+    """The supervised group is over; ``code`` is what `Supervisor.run` returns."""
+
+    def __init__(self, code: int) -> None:
+        super().__init__(code)
+        self.code = code
+
+
+def _die_with_parent() -> Callable[[], None] | None:
+    """A ``preexec_fn`` that makes the kernel SIGKILL the child when this process dies."""
+    if not sys.platform.startswith("linux"):
+        return None
+    libc = ctypes.CDLL(ctypes.util.find_library("c"), use_errno=True)
+    parent = os.getpid()
+
+    def preexec() -> None:
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+        if os.getppid() != parent:  # the parent died before the death signal was armed
+            os._exit(1)
+
+    return preexec
 
 
 class Supervisor:
@@ -59,7 +109,8 @@ class Supervisor:
     Args:
         specs: processes in start order.
         out: where prefixed log lines go.
-        max_restarts: restarts allowed per process before the supervisor gives up on it.
+        err: where the one line of a bad-input stop goes.
+        max_restarts: restarts in a row (without a stable run between) before giving up.
         on_start: called with (name, pid) every time a process (re)starts.
     """
 
@@ -68,19 +119,24 @@ class Supervisor:
         specs: Sequence[ProcessSpec],
         *,
         out: IO[str] = sys.stdout,
+        err: IO[str] = sys.stderr,
         max_restarts: int = 5,
         on_start: Callable[[str, int], None] | None = None,
     ) -> None:
         self.specs = list(specs)
         self.out = out
+        self.err = err
         self.max_restarts = max_restarts
         self.on_start = on_start
         self.children: dict[str, _Child] = {}
         self._stopping = threading.Event()
         self._lock = threading.Lock()
+        self._preexec = _die_with_parent()
 
     def log(self, name: str, line: str) -> None:
-        with self._lock:
+        # A closed stdout (`leopard up | tee log`, then Ctrl-C kills tee) must not kill the
+        # supervisor half way through stopping its children.
+        with self._lock, contextlib.suppress(OSError, ValueError):
             self.out.write(f"[{name:>7}] {line.rstrip()}\n")
             self.out.flush()
 
@@ -92,73 +148,110 @@ class Supervisor:
             stdin=subprocess.DEVNULL,
             env={**os.environ, "PYTHONUNBUFFERED": "1", **spec.env},
             start_new_session=True,
+            preexec_fn=self._preexec,  # arms the death signal, nothing else
         )
-        threading.Thread(target=self._pump, args=(spec.name, process), daemon=True).start()
+        child = _Child(spec, process, started_at=time.monotonic())
+        child.pump = threading.Thread(target=self._pump, args=(child,), daemon=True)
+        child.pump.start()
         self.log("up", f"started {spec.name} (pid {process.pid})")
         if self.on_start is not None:
             self.on_start(spec.name, process.pid)
-        return _Child(spec, process)
+        return child
 
-    def _pump(self, name: str, process: subprocess.Popen[bytes]) -> None:
-        assert process.stdout is not None
-        for raw in process.stdout:
-            self.log(name, raw.decode(errors="replace"))
+    def _pump(self, child: _Child) -> None:
+        assert child.process.stdout is not None
+        for raw in child.process.stdout:
+            line = raw.decode(errors="replace").rstrip()
+            if line:
+                child.last_line = line
+            self.log(child.spec.name, line)
 
     def run(self, *, until_exit_of: str | None = None) -> int:
         """Start everything and watch it until stopped (or until one named process exits 0).
 
         Returns:
-            0 after a clean stop, 1 when a process kept crashing.
+            0 after a clean stop, 2 when a child reported bad input, 1 when one kept crashing.
         """
-        for spec in self.specs:
-            self.children[spec.name] = self.start(spec)
-            self._wait_ready(self.children[spec.name])
         stop_signals = (signal.SIGINT, signal.SIGTERM)
         previous = {sig: signal.signal(sig, self._request_stop) for sig in stop_signals}
         try:
+            for spec in self.specs:
+                if self._stopping.is_set():
+                    return 0
+                self.children[spec.name] = self.start(spec)
+                self._wait_ready(self.children[spec.name], until_exit_of)
             return self._watch(until_exit_of)
+        except _Finished as finished:
+            return finished.code
         finally:
             self.stop()
             for sig, handler in previous.items():
                 signal.signal(sig, handler)
 
-    def _wait_ready(self, child: _Child, timeout: float = 120.0) -> None:
+    def _wait_ready(self, child: _Child, until_exit_of: str | None, timeout: float = 120.0) -> None:
         if child.spec.ready is None:
             return
         deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline and child.process.poll() is None:
+        while time.monotonic() < deadline and not self._stopping.is_set():
+            code = child.process.poll()
+            if code is not None:
+                self._on_exit(child, code, until_exit_of)  # raises unless it restarts
+                return
             if child.spec.ready():
                 return
-            time.sleep(0.2)
-        self.log("up", f"{child.spec.name} is not ready; starting the rest anyway")
+            self._stopping.wait(0.2)
+        if not self._stopping.is_set():
+            self.log("up", f"{child.spec.name} is not ready; starting the rest anyway")
 
     def _request_stop(self, signum: int, _frame: object) -> None:
         self.log("up", f"received {signal.Signals(signum).name}; stopping everything")
         self._stopping.set()
 
     def _watch(self, until_exit_of: str | None) -> int:
-        while not self._stopping.wait(0.5):
-            for name, child in list(self.children.items()):
+        while not self._stopping.wait(0.2):
+            now = time.monotonic()
+            for child in list(self.children.values()):
+                if child.restart_at is not None:
+                    if now >= child.restart_at:
+                        self._restart(child)
+                    continue
                 code = child.process.poll()
-                if code is None:
-                    continue
-                if code == 0 and name == until_exit_of:
-                    self.log("up", f"{name} finished")
-                    return 0
-                if not child.spec.restart or code == 0:
-                    if code != 0:
-                        self.log("up", f"{name} exited with code {code}")
-                        return 1
-                    continue
-                if child.restarts >= self.max_restarts:
-                    self.log("up", f"{name} crashed {child.restarts + 1} times; giving up")
-                    return 1
-                self.log("up", f"{name} died (code {code}); restarting")
-                time.sleep(min(2.0**child.restarts, 10.0))
-                restarted = self.start(child.spec)
-                restarted.restarts = child.restarts + 1
-                self.children[name] = restarted
+                if code is not None:
+                    self._on_exit(child, code, until_exit_of)
         return 0
+
+    def _on_exit(self, child: _Child, code: int, until_exit_of: str | None) -> None:
+        """React to a child's end: finish the run (raises `_Finished`) or schedule a restart."""
+        name = child.spec.name
+        if child.pump is not None:
+            child.pump.join(timeout=2.0)  # its last line, which may be the one to repeat
+        if code == 0 and name == until_exit_of:
+            self.log("up", f"{name} finished")
+            raise _Finished(0)
+        if code == EXIT_BAD_INPUT:
+            self.log("up", f"{name} stopped on bad input (exit 2); stopping everything")
+            with contextlib.suppress(OSError, ValueError):
+                self.err.write(f"{child.last_line or f'leopard up: {name} exited with 2'}\n")
+                self.err.flush()
+            raise _Finished(EXIT_BAD_INPUT)
+        if code == 0 and not child.spec.restart:
+            return
+        if not child.spec.restart:
+            self.log("up", f"{name} exited with code {code}")
+            raise _Finished(1)
+        if time.monotonic() - child.started_at >= STABLE_AFTER_S:
+            child.restarts = 0
+        if child.restarts >= self.max_restarts:
+            self.log("up", f"{name} crashed {child.restarts + 1} times in a row; giving up")
+            raise _Finished(1)
+        delay = min(2.0**child.restarts, MAX_BACKOFF_S)
+        self.log("up", f"{name} died (code {code}); restarting in {delay:.0f} s")
+        child.restart_at = time.monotonic() + delay
+
+    def _restart(self, child: _Child) -> None:
+        restarted = self.start(child.spec)
+        restarted.restarts = child.restarts + 1
+        self.children[child.spec.name] = restarted
 
     def stop(self) -> None:
         """SIGTERM every child in reverse start order, SIGKILL what outlives the timeout."""

@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from leopard.supervisor import ProcessSpec, Supervisor
+from leopard.supervisor import EXIT_BAD_INPUT, ProcessSpec, Supervisor
 from trainer.daemon.cli import add_setting_flags, setting_arguments
 
 DEFAULT_ENV = "leopard/CliffWalking-v0"
@@ -116,6 +116,7 @@ def process_specs(
             leopard_command(
                 "server", "--db", db_url, "--host", args.host, "--port", str(args.port)
             ),
+            restart=True,  # the trainer and the UI ride out its restart (they retry)
             ready=lambda: server_healthy(server_url),
         ),
         ProcessSpec(
@@ -194,10 +195,16 @@ def server_healthy(url: str) -> bool:
 
 
 def run(args: argparse.Namespace) -> int:
+    from server.dbcheck import DatabaseUnusable, check_database
     from server.migrate import upgrade
 
     args.data_dir.mkdir(parents=True, exist_ok=True)
     db_url = database_url(args)
+    try:
+        check_database(db_url)
+    except DatabaseUnusable as error:
+        print(f"leopard up: {error}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     upgrade(db_url)
     tokens = ensure_tokens(args.data_dir, db_url)
     specs = process_specs(args, db_url, tokens)

@@ -23,6 +23,19 @@ def _settings(db: str | None) -> Any:
     return Settings(database_url=db) if db else Settings()
 
 
+def _usable_url(db: str | None, command: str) -> str:
+    """The database URL in use, checked (driver, connection); a bad one exits 2 with one line."""
+    from server.dbcheck import DatabaseUnusable, check_database
+
+    url = str(_settings(db).db_url)
+    try:
+        check_database(url)
+    except DatabaseUnusable as error:
+        print(f"leopard {command}: {error}", file=sys.stderr)
+        raise SystemExit(2) from error
+    return url
+
+
 def _serve(args: argparse.Namespace) -> int:
     import uvicorn
 
@@ -33,6 +46,7 @@ def _serve(args: argparse.Namespace) -> int:
     if args.workers < 1:
         print("leopard server: --workers must be at least 1", file=sys.stderr)
         return 2
+    _usable_url(args.db, "server")
     settings = _settings(args.db)
     try:
         app = create_app(settings)  # checks the schema once, here, before any worker starts
@@ -57,7 +71,7 @@ def _serve(args: argparse.Namespace) -> int:
 def _upgrade(args: argparse.Namespace) -> int:
     from server.migrate import head_revision, upgrade
 
-    url = _settings(args.db).db_url
+    url = _usable_url(args.db, "db upgrade")
     upgrade(url)
     print(f"database at revision {head_revision()}")
     return 0
@@ -71,7 +85,7 @@ def _session(db: str | None, command: str) -> Iterator[Any]:
     from server.export import ArchiveError
     from server.migrate import SchemaError, require_current_schema
 
-    database = Database(_settings(db).db_url)
+    database = Database(_usable_url(db, command))
     try:
         require_current_schema(database.engine)
         with database.writer() as session:

@@ -74,3 +74,74 @@ def test_restarts_a_killed_child_and_stops_everything_on_sigint(tmp_path: Path) 
     assert not any(alive(pid) for _, pid in read_pids(pid_log))
     assert "[ steady] ready" in out
     assert "phoenix died" in out
+
+
+GROUP = textwrap.dedent(
+    """
+    import sys
+    from leopard.supervisor import ProcessSpec, Supervisor
+
+    pid_log = open(sys.argv[1], "a", buffering=1)
+    first_code = sys.argv[2]
+    sleeper = [sys.executable, "-c", "import time; print('ready', flush=True); time.sleep(600)"]
+    ends = [
+        sys.executable, "-c",
+        f"import sys; print('working', flush=True); print('leopard x: error: no such thing', "
+        f"flush=True); sys.exit({first_code})",
+    ]
+    specs = [
+        ProcessSpec("server", sleeper, restart=True),
+        ProcessSpec("trainer", ends, restart=True, ready=lambda: False),
+        ProcessSpec("ui", sleeper, restart=True),
+    ]
+    supervisor = Supervisor(
+        specs, max_restarts=2, on_start=lambda name, pid: pid_log.write(f"{name} {pid}\\n")
+    )
+    sys.exit(supervisor.run())
+    """
+)
+
+
+def run_group(tmp_path: Path, trainer_code: int) -> tuple[subprocess.CompletedProcess[str], Path]:
+    script, pid_log = tmp_path / "group.py", tmp_path / "pids.txt"
+    script.write_text(GROUP)
+    result = subprocess.run(
+        [sys.executable, str(script), str(pid_log), str(trainer_code)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    return result, pid_log
+
+
+def test_a_child_reporting_bad_input_stops_everything_with_its_line(tmp_path: Path) -> None:
+    result, pid_log = run_group(tmp_path, 2)
+    assert result.returncode == 2
+    assert result.stderr.splitlines() == ["leopard x: error: no such thing"]
+    started = read_pids(pid_log)
+    assert [name for name, _ in started] == ["server", "trainer"]  # no restart, no UI
+    assert not any(alive(pid) for _, pid in started)
+
+
+def test_a_crash_looping_child_is_given_up_after_the_restart_limit(tmp_path: Path) -> None:
+    result, pid_log = run_group(tmp_path, 1)
+    assert result.returncode == 1
+    names = [name for name, _ in read_pids(pid_log)]
+    assert names.count("trainer") == 3  # the first start and max_restarts=2 restarts
+    assert "trainer crashed 3 times in a row; giving up" in result.stdout
+    assert not any(alive(pid) for _, pid in read_pids(pid_log))
+
+
+def test_no_child_outlives_a_killed_supervisor(tmp_path: Path) -> None:
+    script, pid_log = tmp_path / "sup.py", tmp_path / "pids.txt"
+    script.write_text(SCRIPT)
+    supervisor = subprocess.Popen(
+        [sys.executable, str(script), str(pid_log)], stdout=subprocess.DEVNULL
+    )
+    wait_for(lambda: len(read_pids(pid_log)) == 2)
+    wait_for(lambda: all(alive(pid) for _, pid in read_pids(pid_log)))
+    supervisor.kill()
+    supervisor.wait()
+    # The kernel delivers the death signal; the wait only bounds a test that would hang.
+    wait_for(lambda: not any(alive(pid) for _, pid in read_pids(pid_log)), timeout=10)
