@@ -13,8 +13,9 @@ of the zoo entries the leopard envs use set it.
 
 from __future__ import annotations
 
+import importlib.util
 from dataclasses import dataclass
-from importlib import resources
+from pathlib import Path
 from typing import Any, Literal
 
 import gymnasium as gym
@@ -73,11 +74,20 @@ def zoo_hyperparams(algorithm: str, env_id: str) -> dict[str, Any]:
     key = ENV_DEFAULTS[env_id].zoo_env_id if env_id in ENV_DEFAULTS else env_id
     if key is None:
         raise ValueError(f"RL Baselines3 Zoo has no {algorithm} entry for {env_id}")
-    path = resources.files("rl_zoo3") / "hyperparams" / f"{algorithm.lower()}.yml"
+    path = _zoo_directory() / "hyperparams" / f"{algorithm.lower()}.yml"
     entries = yaml.safe_load(path.read_text())
     if key not in entries:
         raise ValueError(f"RL Baselines3 Zoo has no {algorithm} entry {key!r} (for {env_id})")
     return dict(entries[key])
+
+
+def _zoo_directory() -> Path:
+    """Where rl_zoo3 is installed, found without importing it: its ``__init__`` loads torch and
+    SB3 (seconds), and the trainer reads these files in its start-up checks."""
+    spec = importlib.util.find_spec("rl_zoo3")
+    if spec is None or not spec.submodule_search_locations:
+        raise ValueError("rl_zoo3 is not installed; pip install rl_zoo3")
+    return Path(next(iter(spec.submodule_search_locations)))
 
 
 def default_algorithm(env_id: str, action_space: gym.Space) -> Algorithm:

@@ -67,6 +67,7 @@ SETTING_FLAGS = (
     "wait_min_answers",
     "wait_interval_seconds",
     "wait_poll_seconds",
+    "wait_server_seconds",
 )
 
 
@@ -92,6 +93,11 @@ def add_setting_flags(parser: argparse.ArgumentParser) -> None:
     )
     settings.add_argument(
         "--wait-poll-seconds", type=float, help="[wait] poll_seconds: seconds between polls"
+    )
+    settings.add_argument(
+        "--wait-server-seconds",
+        type=float,
+        help="[wait] server_seconds: start-up gives up on a server it never reached after this",
     )
 
 

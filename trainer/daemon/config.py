@@ -17,6 +17,7 @@ are `trainer.config.LoopConfig`'s fields, plus ``[wait]`` and ``[retry]``; each 
     min_answers = 16
     interval_seconds = 600.0      # "schedule": proceed this long after the queries went out
     poll_seconds = 2.0            # sleep between two polls of the feedback feed
+    server_seconds = 10.0         # start-up gives up on a server it never reached after this
 
     [retry]                       # backoff while the server is away (trainer.daemon.retry)
     initial = 0.5
@@ -58,12 +59,15 @@ class WaitPolicy(StrictConfig):
         min_answers: K of the ``"answers"`` mode.
         interval_seconds: the period of the ``"schedule"`` mode.
         poll_seconds: sleep between polls of the feedback feed (the daemon never spins).
+        server_seconds: how long start-up keeps trying a server it has never reached before
+            it gives up (exit 2); once reached, a server that goes away is waited for forever.
     """
 
     mode: Literal["answers", "schedule"] = "answers"
     min_answers: int = Field(default=16, ge=0)
     interval_seconds: NonNegativeFloat = 600.0
     poll_seconds: PositiveFloat = 2.0
+    server_seconds: NonNegativeFloat = 10.0
 
 
 class TrainerConfig(LoopConfig):

@@ -76,6 +76,7 @@ def call_with_retry(
     stop: threading.Event | None = None,
     what: str = "server call",
     clock: Callable[[], float] = time.monotonic,
+    quiet: bool = False,
 ) -> T:
     """Run ``call`` until it succeeds, sleeping with backoff between transient failures.
 
@@ -86,6 +87,7 @@ def call_with_retry(
         stop: when set during a wait, `StopRequested` is raised instead of retrying.
         what: short description for the log lines.
         clock: monotonic clock (seconds), for the overall deadline.
+        quiet: no log line per failure (the caller reports the outcome once).
 
     Raises:
         StopRequested: ``stop`` was set while waiting.
@@ -104,7 +106,8 @@ def call_with_retry(
             if policy.give_up_after is not None and elapsed >= policy.give_up_after:
                 raise
             wait = policy.delay(attempt, rng)
-            logger.warning("%s failed (%s); retrying in %.1fs", what, error, wait)
+            if not quiet:
+                logger.warning("%s failed (%s); retrying in %.1fs", what, error, wait)
             if stop.wait(wait):
                 raise StopRequested(f"stop requested while retrying {what}") from error
             attempt += 1

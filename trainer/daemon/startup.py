@@ -15,15 +15,17 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import FrameType
-from typing import Any
+from typing import IO, Any
+from urllib.parse import urlsplit
 
 import numpy as np
 
-from server.client import LeopardClient
+from server.client import LeopardAPIError, LeopardClient, ServerUnavailable
 from trainer.config import ConfigError
 from trainer.daemon.config import TrainerConfig, load_trainer_config
 from trainer.daemon.preflight import StartupError, check_token, ensure_env
 from trainer.daemon.retry import call_with_retry
+from trainer.daemon.runlock import lock_run_directory
 from trainer.daemon.server_source import ServerFeedback
 from trainer.envs import array_spec, env_defaults
 from trainer.envs.ref import EnvRef
@@ -63,6 +65,7 @@ class Prepared:
         client: authenticated with a trainer or admin token.
         server: the run's retrying server connection.
         progress: whether to draw a terminal bar.
+        run_lock: the run directory's lock, held while this process lives.
     """
 
     config: TrainerConfig
@@ -73,6 +76,7 @@ class Prepared:
     client: LeopardClient
     server: ServerFeedback
     progress: bool
+    run_lock: IO[str] | None = None
 
 
 def install_signal_handlers(stop: threading.Event) -> None:
@@ -115,7 +119,10 @@ def prepare(options: DaemonOptions, stop: threading.Event) -> Prepared:
     check_budget(env, config, horizon=defaults.horizon)
     if not options.token:
         raise StartupError("no token: pass --token or set LEOPARD_TOKEN")
+    check_server_url(options.server)
     run = options.run or f"{env.key}-s{config.seed}"
+    run_dir = options.data_dir / "runs" / run
+    run_lock = lock_run_directory(run_dir, run)  # before the server hears of this trainer
     client = LeopardClient(options.server, options.token)
     # Jitter has its own Generator: retries must not shift what the loop samples.
     jitter = np.random.default_rng([config.seed, 1])
@@ -123,6 +130,7 @@ def prepare(options: DaemonOptions, stop: threading.Event) -> Prepared:
     def retry(what: str, request: Any) -> Any:
         return call_with_retry(request, policy=config.retry, rng=jitter, stop=stop, what=what)
 
+    first_contact(client, config, jitter, stop)
     check_token(client, retry)
     ensure_env(
         client,
@@ -135,9 +143,39 @@ def prepare(options: DaemonOptions, stop: threading.Event) -> Prepared:
     server = ServerFeedback(
         client, env=env_name, run=run, retry=config.retry, rng=jitter, stop=stop
     )
-    run_dir = options.data_dir / "runs" / run
-    run_dir.mkdir(parents=True, exist_ok=True)
-    return Prepared(config, env, env_name, run, run_dir, client, server, options.progress)
+    return Prepared(config, env, env_name, run, run_dir, client, server, options.progress, run_lock)
+
+
+def check_server_url(url: str) -> None:
+    """``--server`` must be an http(s) base URL with a host."""
+    parsed = urlsplit(url)
+    if parsed.scheme not in ("http", "https") or not parsed.hostname:
+        raise StartupError(
+            f"--server {url!r} is not an http(s) URL with a host, e.g. http://127.0.0.1:8000"
+        )
+
+
+def first_contact(
+    client: LeopardClient, config: TrainerConfig, jitter: np.random.Generator, stop: threading.Event
+) -> None:
+    """Reach the server within ``[wait] server_seconds``: a server never reached is most often a
+    wrong ``--server`` or one not started, which waiting forever would hide."""
+    deadline = config.wait.server_seconds
+    policy = config.retry.model_copy(update={"give_up_after": deadline})
+    try:
+        call_with_retry(
+            client.health, policy=policy, rng=jitter, stop=stop, what="first contact", quiet=True
+        )
+    except ServerUnavailable as error:
+        raise StartupError(
+            f"no server answers at {client.base_url} (tried for {deadline:g} s: {error}); "
+            "start it or fix --server (--wait-server-seconds waits longer)"
+        ) from error
+    except LeopardAPIError as error:
+        raise StartupError(
+            f"the server at {client.base_url} answered its health check with {error}; "
+            "is --server a leopard server?"
+        ) from error
 
 
 def check_budget(env: EnvRef, config: TrainerConfig, *, horizon: int) -> None:

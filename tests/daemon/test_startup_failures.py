@@ -1,0 +1,104 @@
+"""`leopard trainer` refusing to start, as a real process: one line on stderr, exit 2, and no
+request sent before every local check passed.
+
+The "server" of most cases is a bare listening socket: whether the trainer connected to it is
+then a fact the test can read (a pending connection), not a guess from timing.
+"""
+
+from __future__ import annotations
+
+import socket
+import subprocess
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from tests.daemon.support import TINY, Daemons, trainer_command, wait_for_phase
+from tests.support.server_process import ServerProcess, free_port
+from trainer.daemon.runlock import lock_run_directory
+
+pytestmark = pytest.mark.e2e
+
+
+@pytest.fixture
+def listener() -> Iterator[socket.socket]:
+    """A socket that accepts connections into its backlog and never answers."""
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        sock.listen(8)
+        sock.setblocking(False)
+        yield sock
+
+
+def url_of(sock: socket.socket) -> str:
+    return f"http://127.0.0.1:{sock.getsockname()[1]}"
+
+
+def was_contacted(sock: socket.socket) -> bool:
+    try:
+        connection, _ = sock.accept()
+    except BlockingIOError:
+        return False
+    connection.close()
+    return True
+
+
+def refuse(command: list[str]) -> str:
+    """Run a trainer that must refuse to start; its one stderr line."""
+    result = subprocess.run(command, capture_output=True, text=True, timeout=120, check=False)
+    assert result.returncode == 2, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    assert lines[0].startswith("leopard trainer: error: ")
+    return lines[0]
+
+
+@pytest.mark.parametrize(
+    ("flags", "expected"),
+    [
+        (["--wait-min-answers", "-1"], "command line: wait.min_answers"),
+        (["--iterations", "0"], "command line: iterations"),
+        (["--fragment-length", "100000"], "exceeds the horizon"),
+        (["--rollout-steps", "10"], "fewer than one episode"),
+    ],
+)
+def test_bad_flags_are_named_as_flags_before_any_request(
+    listener: socket.socket, tmp_path: Path, flags: list[str], expected: str
+) -> None:
+    line = refuse(trainer_command(url_of(listener), "some-token", tmp_path, *flags))
+    assert expected in line
+    assert not was_contacted(listener)
+
+
+def test_a_run_locked_by_another_process_is_refused_before_any_request(
+    listener: socket.socket, tmp_path: Path
+) -> None:
+    holder = lock_run_directory(tmp_path / "runs" / "e2e", "e2e")  # this test process holds it
+    try:
+        line = refuse(trainer_command(url_of(listener), "some-token", tmp_path))
+    finally:
+        holder.close()
+    assert "run 'e2e'" in line and "being trained by another trainer" in line
+    assert not was_contacted(listener)
+
+
+def test_a_server_never_reached_ends_start_up_after_its_deadline(tmp_path: Path) -> None:
+    nobody = f"http://127.0.0.1:{free_port()}"  # nothing listens there
+    command = trainer_command(nobody, "some-token", tmp_path, "--wait-server-seconds", "1")
+    line = refuse(command)
+    assert f"no server answers at {nobody}" in line
+    assert "Connection refused" in line
+
+
+def test_a_second_trainer_on_a_running_run_exits_2(server: ServerProcess, tmp_path: Path) -> None:
+    daemons = Daemons()
+    command = trainer_command(server.url, server.tokens["trainer"], tmp_path, *TINY)
+    try:
+        first = daemons.start(command, tmp_path / "first.log")
+        wait_for_phase(server.client("trainer"), "e2e", "waiting_for_feedback", 1)
+        line = refuse(command)
+        assert f"pid {first.process.pid}" in line
+        assert first.process.poll() is None  # the first one carries on
+    finally:
+        daemons.kill_all()
