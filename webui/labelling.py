@@ -17,6 +17,7 @@ import viser
 
 from server.schemas import Choice, QueryLease
 from webui.frames import GAP_PIXELS
+from webui.outbox import AnswerOutbox, PendingAnswer
 from webui.pair_feed import PairFeed, PreparedPair
 from webui.playback import SPEEDS, Player
 from webui.session import Session
@@ -53,6 +54,7 @@ class LabellingView:
         self.current: PreparedPair | None = None
         self._shown_at = 0.0
         self._lock = threading.RLock()
+        self.outbox = AnswerOutbox(lambda: session.api, session.report)
         gui = client.gui
         gui.add_markdown(
             "**Which clip shows the agent doing better?** Watch both clips (they loop), then "
@@ -129,10 +131,9 @@ class LabellingView:
             self.current = None
             lease = None
             try:
-                api = self.session.api
-                assert api is not None  # a pair on screen implies a signed-in session
-                # lease_next: the reply carries the next lease (same env), saving a round trip.
-                lease = api.answer_query(pair.query_id, choice, seconds, lease_next=True).next
+                # The reply carries the next lease (same env), saving a round trip; an answer
+                # the server could not take now is sent again in the background.
+                lease = self.outbox.send(PendingAnswer(pair.query_id, choice, seconds))
             except Exception as error:
                 self.session.report(error)
             else:
