@@ -5,6 +5,15 @@
 #   docker-compose run --rm server token create --role labeller --name me
 # and put them in .env as LEOPARD_TRAINER_TOKEN, LEOPARD_LABELLER_TOKEN (and
 # LEOPARD_ORACLE_TOKEN, a labeller token, for `docker-compose --profile oracle up`).
+#
+# Start-up order: migrate (once) -> server (healthy) -> preflight (once: the tokens are set and
+# accepted) -> trainer (healthy once it registered the env) -> webui; with the oracle profile,
+# oracle-preflight and demos (once: made, or taken from their cache) -> oracle, after the
+# trainer is healthy.
+# Failing clearly: one-shot services never restart, so a bad token or a bad setting stops the
+# stack once with one line (`docker-compose logs preflight`). Long-lived services restart after
+# a crash, at most 5 times (docker restarts any non-zero exit, exit 2 included: the preflight
+# catches the operator's mistakes before them).
 x-leopard: &leopard
   build: .
   image: leopard:latest
@@ -14,13 +23,17 @@ x-leopard: &leopard
     LEOPARD_DATA_DIR: /data
     MUJOCO_GL: egl
 
+x-restart: &restart-after-crash
+  restart: "on-failure:5"
+
 services:
   migrate:
     <<: *leopard
     command: ["db", "upgrade"]
+    restart: "no"
 
   server:
-    <<: *leopard
+    <<: [*leopard, *restart-after-crash]
     command: ["server", "--host", "0.0.0.0", "--port", "8000"]
     ports:
       - "8000:8000"
@@ -29,12 +42,30 @@ services:
         condition: service_completed_successfully
     healthcheck:
       test: ["CMD", "python", "-c", "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8000/api/v1/health')"]
-      interval: 10s
+      interval: 5s
       timeout: 5s
-      retries: 5
+      retries: 12
+
+  preflight:
+    <<: *leopard
+    entrypoint: ["python", "-m", "leopard.preflight"]
+    command:
+      - "tokens"
+      - "--server"
+      - "http://server:8000"
+      - "trainer:LEOPARD_TRAINER_TOKEN"
+      - "labeller:LEOPARD_LABELLER_TOKEN"
+    environment:
+      <<: *leopard-env
+      LEOPARD_TRAINER_TOKEN: ${LEOPARD_TRAINER_TOKEN:-}
+      LEOPARD_LABELLER_TOKEN: ${LEOPARD_LABELLER_TOKEN:-}
+    restart: "no"
+    depends_on:
+      server:
+        condition: service_healthy
 
   trainer:
-    <<: *leopard
+    <<: [*leopard, *restart-after-crash]
     command:
       - "trainer"
       - "--server"
@@ -47,13 +78,21 @@ services:
     environment:
       <<: *leopard-env
       LEOPARD_TOKEN: ${LEOPARD_TRAINER_TOKEN:-}
-    restart: on-failure
+      LEOPARD_ENV: ${LEOPARD_ENV:-leopard/CliffWalking-v0}
+    # Healthy once it has registered its env: the oracle needs it.
+    healthcheck:
+      test: ["CMD-SHELL", "python -m leopard.preflight env-registered --server http://server:8000 --env \"$$LEOPARD_ENV\""]
+      interval: 5s
+      timeout: 10s
+      retries: 60
     depends_on:
       server:
         condition: service_healthy
+      preflight:
+        condition: service_completed_successfully
 
   webui:
-    <<: *leopard
+    <<: [*leopard, *restart-after-crash]
     command:
       - "ui"
       - "--server"
@@ -69,13 +108,47 @@ services:
       LEOPARD_TOKEN: ${LEOPARD_LABELLER_TOKEN:-}
     ports:
       - "8080:8080"
-    restart: on-failure
+    depends_on:
+      server:
+        condition: service_healthy
+      preflight:
+        condition: service_completed_successfully
+
+  # Positive demonstrations for the oracle to upload and rank; cached in the demos volume, so
+  # only the first `up` trains the demonstrators.
+  demos:
+    <<: *leopard
+    profiles: ["oracle"]
+    command:
+      - "demos"
+      - "make"
+      - "--env"
+      - "${LEOPARD_ENV:-leopard/CliffWalking-v0}"
+      - "--polarity"
+      - "positive"
+      - "--n"
+      - "${LEOPARD_ORACLE_DEMOS:-6}"
+      - "--out"
+      - "/demos"
+    volumes:
+      - leopard-demos:/demos
+    restart: "no"
+
+  oracle-preflight:
+    <<: *leopard
+    profiles: ["oracle"]
+    entrypoint: ["python", "-m", "leopard.preflight"]
+    command: ["tokens", "--server", "http://server:8000", "labeller:LEOPARD_ORACLE_TOKEN"]
+    environment:
+      <<: *leopard-env
+      LEOPARD_ORACLE_TOKEN: ${LEOPARD_ORACLE_TOKEN:-}
+    restart: "no"
     depends_on:
       server:
         condition: service_healthy
 
   oracle:
-    <<: *leopard
+    <<: [*leopard, *restart-after-crash]
     profiles: ["oracle"]
     command:
       - "oracle"
@@ -85,10 +158,19 @@ services:
       - "${LEOPARD_ENV:-leopard/CliffWalking-v0}"
       - "--token"
       - "${LEOPARD_ORACLE_TOKEN:-}"
-    restart: on-failure
+      - "--demos"
+      - "/demos"
+    volumes:
+      - leopard-data:/data
+      - leopard-demos:/demos:ro
     depends_on:
-      server:
+      oracle-preflight:
+        condition: service_completed_successfully
+      demos:
+        condition: service_completed_successfully
+      trainer:
         condition: service_healthy
 
 volumes:
   leopard-data:
+  leopard-demos:
