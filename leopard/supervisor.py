@@ -2,8 +2,8 @@
 
 `leopard up` uses this to keep the server, the trainer daemon, the web UI and the oracle alive
 together. Each child runs in its own session so a Ctrl-C reaches only this supervisor, which then
-stops the children in reverse start order (the server last, so the others can finish talking to
-it).
+stops every child but the first together, and the first (the server) last, so the others can
+finish talking to it.
 
 What a child's end means:
 
@@ -254,19 +254,36 @@ class Supervisor:
         self.children[child.spec.name] = restarted
 
     def stop(self) -> None:
-        """SIGTERM every child in reverse start order, SIGKILL what outlives the timeout."""
-        for spec in reversed(self.specs):
-            child = self.children.get(spec.name)
-            if child is None or child.process.poll() is not None:
-                continue
+        """SIGTERM the children, SIGKILL what outlives the timeout.
+
+        Two waves: every child but the first at once (each stops within its own couple of
+        seconds, so the waits overlap), then the first (the server), which the others may
+        still be talking to until they are gone.
+        """
+        if not self.specs:
+            return
+        first, *rest = self.specs
+        self._stop_all([spec.name for spec in reversed(rest)])
+        self._stop_all([first.name])
+
+    def _stop_all(self, names: list[str]) -> None:
+        running = [
+            child
+            for name in names
+            if (child := self.children.get(name)) is not None and child.process.poll() is None
+        ]
+        for child in running:
             self._signal_group(child.process, signal.SIGTERM)
+        deadline = time.monotonic() + STOP_TIMEOUT_S
+        for child in running:
             try:
-                child.process.wait(timeout=STOP_TIMEOUT_S)
+                child.process.wait(timeout=max(deadline - time.monotonic(), 0.0))
             except subprocess.TimeoutExpired:
-                self.log("up", f"{spec.name} did not stop in {STOP_TIMEOUT_S:.0f} s; killing it")
+                name = child.spec.name
+                self.log("up", f"{name} did not stop in {STOP_TIMEOUT_S:.0f} s; killing it")
                 self._signal_group(child.process, signal.SIGKILL)
                 child.process.wait()
-            self.log("up", f"stopped {spec.name}")
+            self.log("up", f"stopped {child.spec.name}")
 
     @staticmethod
     def _signal_group(process: subprocess.Popen[bytes], sig: signal.Signals) -> None:

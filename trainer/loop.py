@@ -8,8 +8,9 @@ checkpoint between any two events and resume there. ``callback(event, loop)`` is
 every event ("random_rollouts", "preferences", "reward_model", "agent").
 
 A ``stop`` event ends the work early with `StopRequested`: random rollouts and reward training
-are simply abandoned (a resumed run repeats them), agent training stops at the next env step
-and leaves a state that resumes the same agent phase where it stopped.
+are simply abandoned (a resumed run repeats them), agent training stops at the next env step or
+before its next gradient step and leaves a state that resumes the same agent phase where it
+stopped.
 """
 
 from __future__ import annotations
@@ -20,7 +21,10 @@ from dataclasses import dataclass, field
 from typing import Literal, Protocol
 
 import numpy as np
+import torch
+from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from torch.utils.hooks import RemovableHandle
 
 from trainer.config import LoopConfig, RewardTrainingConfig
 from trainer.dataset import FeedbackDataset
@@ -112,14 +116,48 @@ class IterationReport:
 
 
 class StopOnEvent(BaseCallback):
-    """Ends SB3 training at the next env step once ``event`` is set."""
+    """Ends SB3 training at the next env step, or before its next gradient step, once
+    ``event`` is set.
+
+    SB3 calls callbacks only while collecting rollouts; PPO's update (epochs of minibatches
+    over a whole rollout) can take seconds with none. A pre-hook on every optimiser of the
+    agent raises `StopRequested` before a gradient step instead: the weights stay those of the
+    last whole step, and the resumed phase starts with a new rollout (that update ran short).
+    Call `remove_hooks` once ``learn`` returns or raises.
+    """
 
     def __init__(self, event: threading.Event) -> None:
         super().__init__()
         self.event = event
+        self._hooks: list[RemovableHandle] = []
+
+    def _on_training_start(self) -> None:
+        for optimizer in agent_optimizers(self.model):
+            self._hooks.append(optimizer.register_step_pre_hook(self._before_gradient_step))
+
+    def _before_gradient_step(self, *_args: object) -> None:
+        if self.event.is_set():
+            raise StopRequested("stopped before a gradient step of agent training")
 
     def _on_step(self) -> bool:
         return not self.event.is_set()
+
+    def remove_hooks(self) -> None:
+        for hook in self._hooks:
+            hook.remove()
+        self._hooks = []
+
+
+def agent_optimizers(agent: BaseAlgorithm) -> list[torch.optim.Optimizer]:
+    """Every optimiser of an SB3 agent (PPO: the policy's; SAC: actor, critic, entropy)."""
+    owners: list[object] = [agent, agent.policy, *agent.policy.modules()]
+    found = {
+        id(value): value
+        for owner in owners
+        for value in vars(owner).values()
+        if isinstance(value, torch.optim.Optimizer)
+    }
+    return list(found.values())
 
 
 class LeopardLoop:
@@ -262,11 +300,17 @@ class LeopardLoop:
         agent = self.parts.agent
         remaining = phase.target_timesteps - agent.num_timesteps
         if remaining > 0:
-            callbacks: list[BaseCallback] = [StopOnEvent(self.stop)]
+            stopper = StopOnEvent(self.stop)
+            callbacks: list[BaseCallback] = [stopper]
             if self.agent_callback is not None:
                 callbacks.append(self.agent_callback)
-            agent.learn(remaining, callback=CallbackList(callbacks), reset_num_timesteps=False)
-        phase.episodes += self.parts.recorder.pop_completed()
+            try:
+                agent.learn(remaining, callback=CallbackList(callbacks), reset_num_timesteps=False)
+            finally:  # also when a stop interrupted a gradient step: keep its episodes
+                stopper.remove_hooks()
+                phase.episodes += self.parts.recorder.pop_completed()
+        else:
+            phase.episodes += self.parts.recorder.pop_completed()
         if agent.num_timesteps < phase.target_timesteps:
             raise StopRequested(
                 f"stopped after {agent.num_timesteps} of {phase.target_timesteps} agent steps "

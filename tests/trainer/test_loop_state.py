@@ -17,7 +17,7 @@ from tests.support.cliff_walks import CLIFF
 from trainer.config import LoopConfig
 from trainer.envs.ref import EnvRef
 from trainer.interrupt import StopRequested
-from trainer.loop import LeopardLoop
+from trainer.loop import LeopardLoop, agent_optimizers
 from trainer.loop_state import AgentPhase, LoopState
 from trainer.parts import build_loop_parts, load_loop_parts
 from trainer.reward_training import RewardTrainingResult
@@ -149,6 +149,51 @@ def test_agent_training_stopped_part_way_resumes_where_it_stopped(tmp_path: Path
     assert len(resumed.new_trajectories) == 8
     # The pool knows when each of its trajectories was collected: all by the random rollouts.
     assert resumed.state.pool_iterations == [0] * len(resumed.pool)
+
+
+class StopAtFirstUpdate(BaseCallback):
+    """Sets ``event`` when the first rollout is collected, just before PPO's update starts,
+    and keeps the weights as they were then."""
+
+    def __init__(self, event: threading.Event) -> None:
+        super().__init__()
+        self.event = event
+        self.weights: list[torch.Tensor] = []
+
+    def _on_rollout_end(self) -> None:
+        if not self.event.is_set():
+            self.weights = [p.detach().clone() for p in self.model.policy.parameters()]
+            self.event.set()
+
+    def _on_step(self) -> bool:
+        return True
+
+
+def test_a_stop_during_the_agent_update_ends_it_before_the_next_gradient_step(
+    tmp_path: Path,
+) -> None:
+    torch.set_num_threads(1)
+    stop = threading.Event()
+    watcher = StopAtFirstUpdate(stop)
+    loop = make_loop(None, stop, agent_callback=watcher)
+    loop.start()
+    with pytest.raises(StopRequested, match="before a gradient step"):
+        loop.iterate()
+    after = list(loop.parts.agent.policy.parameters())
+    assert all(torch.equal(a, b) for a, b in zip(after, watcher.weights, strict=True))
+    phase = loop.state.agent_phase
+    assert phase is not None
+    assert len(phase.episodes) == 4  # the first rollout's episodes are kept
+    loop.state_dict().save(tmp_path)
+    loop.parts.save(tmp_path)
+
+    resumed = make_loop(tmp_path, threading.Event())
+    resumed.load_state_dict(LoopState.load(tmp_path))
+    report = resumed.iterate()
+    assert resumed.parts.agent.num_timesteps >= phase.target_timesteps
+    assert len(report.agent_returns) == 8
+    # The hooks went with the stopped phase: optimisers of the resumed agent step freely.
+    assert all(not opt._optimizer_step_pre_hooks for opt in agent_optimizers(loop.parts.agent))
 
 
 def test_a_stop_during_reward_training_leaves_no_agent_phase() -> None:
