@@ -221,4 +221,9 @@ def run(args: argparse.Namespace) -> int:
         f"Ctrl-C stops everything",
         flush=True,
     )
-    return supervisor.run(until_exit_of="trainer" if args.exit_when_trained else None)
+    code = supervisor.run(until_exit_of="trainer" if args.exit_when_trained else None)
+    # Every child is gone; skip the interpreter's teardown (SQLAlchemy, Alembic: up to a second
+    # on a busy machine) so that Ctrl-C is over quickly.
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)

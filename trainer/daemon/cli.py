@@ -7,7 +7,9 @@ instant.
 from __future__ import annotations
 
 import argparse
+import logging
 import os
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -126,4 +128,10 @@ def _run(args: argparse.Namespace) -> int:
         progress=args.progress,
         flags={name: getattr(args, name) for name in SETTING_FLAGS},
     )
-    return main(options)
+    code = main(options)
+    # Everything is written (checkpoint, status, TensorBoard). Tearing down the interpreter
+    # with torch and SB3 loaded takes seconds on a busy machine, and a stop must be quick.
+    logging.shutdown()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
