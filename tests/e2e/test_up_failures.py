@@ -1,0 +1,211 @@
+"""`leopard up` under bad input and crashes, as real processes over HTTP.
+
+- bad input (env, database URL, a flag the trainer refuses): one line on stderr, exit 2, no
+  process left;
+- the server SIGKILLed: restarted, the trainer and the UI carry on, an answer sent while it was
+  away is stored once; the launcher SIGKILLed: no child survives it;
+- SIGINT at random moments of reward and agent training: everything stops, and the next `up`
+  resumes without losing an answer or storing a trajectory twice.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import random
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from server.client import LeopardAPIError, LeopardClient, ServerUnavailable
+from tests.daemon.support import answer_queries
+from tests.e2e.test_up import alive, free_port, wait_for
+from webui.outbox import AnswerOutbox, PendingAnswer
+
+pytestmark = pytest.mark.e2e
+
+ENV = "leopard/CliffWalking-v0"
+HORIZON = 250
+
+
+class Up:
+    """One `leopard up` process on a data directory, its log in a file."""
+
+    def __init__(self, data_dir: Path, *flags: str, oracle: bool = False) -> None:
+        self.data_dir, self.port = data_dir, free_port()
+        argv = [
+            sys.executable,
+            "-m",
+            "leopard.cli",
+            "up",
+            "--env",
+            ENV,
+            "--data-dir",
+            str(data_dir),
+        ]
+        argv += ["--port", str(self.port), "--ui-port", str(free_port()), "--seed", "0", *flags]
+        argv += ["--oracle"] if oracle else []
+        data_dir.mkdir(parents=True, exist_ok=True)
+        self.log = data_dir.parent / f"up-{time.monotonic_ns()}.log"
+        with self.log.open("w") as out:
+            self.process = subprocess.Popen(argv, stdout=out, stderr=subprocess.PIPE, text=True)
+
+    @property
+    def url(self) -> str:
+        return f"http://127.0.0.1:{self.port}"
+
+    def client(self, role: str) -> LeopardClient:
+        tokens = json.loads((self.data_dir / "tokens.json").read_text())
+        return LeopardClient(self.url, tokens[role])
+
+    def pid(self, name: str) -> int | None:
+        path = self.data_dir / "pids" / f"{name}.pid"
+        return int(path.read_text()) if path.exists() else None
+
+    def pids(self) -> list[int]:
+        return [int(p.read_text()) for p in (self.data_dir / "pids").glob("*.pid")]
+
+    def run_phase(self) -> tuple[str, int] | None:
+        try:
+            runs = self.client("trainer").list_runs(ENV)
+        except (LeopardAPIError, ServerUnavailable, FileNotFoundError):
+            return None
+        return (runs[0].phase, runs[0].iteration) if runs else None
+
+    def wait_phase(self, phase: str, *, timeout: float = 300) -> int:
+        def reached() -> bool:
+            now = self.run_phase()
+            return now is not None and now[0] == phase
+
+        wait_for(reached, timeout=timeout, what=f"phase {phase}")
+        now = self.run_phase()
+        return now[1] if now else 0
+
+    def finish(self, timeout: float = 60) -> tuple[int, str]:
+        _, err = self.process.communicate(timeout=timeout)
+        return self.process.returncode, err
+
+    def kill_everything(self) -> None:
+        with contextlib.suppress(ProcessLookupError):
+            self.process.kill()
+        self.process.wait()
+        for pid in self.pids():
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(pid, signal.SIGKILL)
+
+
+@pytest.fixture
+def stacks() -> Iterator[list[Up]]:
+    started: list[Up] = []
+    yield started
+    for stack in started:
+        stack.kill_everything()
+        print(stack.log.read_text()[-3000:])
+
+
+def rows(data_dir: Path, sql: str) -> list[tuple[Any, ...]]:
+    with sqlite3.connect(data_dir / "leopard.db") as connection:
+        return connection.execute(sql).fetchall()
+
+
+@pytest.mark.parametrize(
+    ("case", "flags", "expected"),
+    [
+        ("unknown env", ["--env", "leopard/NoSuchEnv-v0"], "unknown env 'leopard/NoSuchEnv-v0'"),
+        ("unknown dialect", ["--db", "nosuchdialect://x/y"], "'nosuchdialect'"),
+        ("PostgreSQL away", ["--db", "postgresql+psycopg://u:p@127.0.0.1:{port}/db"], "refused"),
+        ("bad flag", ["--wait-min-answers", "-1"], "command line: wait.min_answers"),
+    ],
+)
+def test_bad_input_stops_everything_with_one_line_and_exit_2(
+    tmp_path: Path, stacks: list[Up], case: str, flags: list[str], expected: str
+) -> None:
+    flags = [flag.format(port=free_port()) for flag in flags]
+    stack = Up(tmp_path / "data", *flags)
+    stacks.append(stack)
+    code, err = stack.finish()
+    assert code == 2, err
+    assert len(err.strip().splitlines()) == 1, err
+    assert expected in err
+    assert "restarting" not in stack.log.read_text()  # bad input is not retried
+    assert stack.pid("ui") is None  # nothing started after the one that failed
+    assert not any(alive(pid) for pid in stack.pids())
+
+
+def test_a_killed_server_is_restarted_and_an_answer_sent_meanwhile_is_stored_once(
+    tmp_path: Path, stacks: list[Up]
+) -> None:
+    flags = ["--iterations", "2", "--rollout-steps", "3072", "--queries-per-iteration", "4"]
+    stack = Up(tmp_path / "data", *flags, "--wait-min-answers", "4", "--wait-poll-seconds", "0.2")
+    stacks.append(stack)
+    stack.wait_phase("waiting_for_feedback")
+    labeller = stack.client("labeller")
+    lease = labeller.lease_query(env=ENV)
+    assert lease is not None
+    server, trainer, ui = stack.pid("server"), stack.pid("trainer"), stack.pid("ui")
+    assert server is not None and trainer is not None and ui is not None
+
+    os.kill(server, signal.SIGKILL)
+    outbox = AnswerOutbox(lambda: labeller, pytest.fail, retry_seconds=0.5)
+    with pytest.raises(ServerUnavailable):
+        outbox.send(PendingAnswer(lease.query_id, "a", 2.0))
+    wait_for(lambda: stack.pid("server") != server, timeout=60, what="the server's restart")
+    wait_for(lambda: outbox.pending == 0, timeout=60, what="the kept answer to be stored")
+    query = lease.query_id
+    assert rows(stack.data_dir, f"SELECT choice FROM answers WHERE query_id = {query}") == [("a",)]
+    assert stack.pid("trainer") == trainer and stack.pid("ui") == ui  # both carried on
+    assert alive(trainer) and alive(ui)
+
+    answer_queries(labeller, ["b", "b", "b"])  # the rest: the trainer must carry on with them
+    wait_for(lambda: (stack.run_phase() or ("", 0))[1] >= 2, timeout=300, what="the next iteration")
+
+    children = stack.pids()
+    stack.process.kill()  # SIGKILL: no handler of the launcher runs
+    stack.process.wait()
+    wait_for(lambda: not any(alive(pid) for pid in children), timeout=10, what="children to die")
+
+
+def test_sigint_at_random_moments_then_up_resumes_without_loss_or_duplicates(
+    tmp_path: Path, stacks: list[Up]
+) -> None:
+    seed = int(os.environ.get("LEOPARD_TEST_SEED", random.SystemRandom().randrange(1 << 30)))
+    rng = random.Random(seed)
+    iterations, rollout_steps, queries = 3, 16_000, 16
+    flags = ["--iterations", str(iterations), "--rollout-steps", str(rollout_steps)]
+    flags += ["--queries-per-iteration", str(queries), "--wait-min-answers", str(queries)]
+    data_dir = tmp_path / "data"
+    stored: set[int] = set()
+    for phase, longest_wait in [("training_reward", 0.2), ("training_agent", 1.5)]:
+        stack = Up(data_dir, *flags, oracle=True)
+        stacks.append(stack)
+        stack.wait_phase(phase)
+        time.sleep(rng.uniform(0.0, longest_wait))
+        children = stack.pids()
+        stack.process.send_signal(signal.SIGINT)
+        code, err = stack.finish(timeout=30)
+        assert code == 0, (seed, err)
+        assert not any(alive(pid) for pid in children), seed
+        answers = {row[0] for row in rows(data_dir, "SELECT id FROM answers")}
+        assert stored <= answers, seed  # nothing acknowledged was lost
+        stored = answers
+
+    stack = Up(data_dir, *flags, oracle=True)
+    stacks.append(stack)
+    stack.wait_phase("finished", timeout=600)
+    stack.process.send_signal(signal.SIGINT)
+    assert stack.finish(timeout=30)[0] == 0
+    trajectories = rows(data_dir, "SELECT COUNT(*) FROM trajectories")[0][0]
+    assert trajectories == rollout_steps // HORIZON, seed  # no phase's rollouts stored twice
+    assert rows(data_dir, "SELECT COUNT(*) FROM queries")[0][0] == iterations * queries, seed
+    orderings = sorted(data_dir.glob("runs/*/orderings/*.json"))
+    used = json.loads(orderings[-1].read_text())
+    used_ids = {p["answer_id"] for p in used["preferences"] + used["equal"] + used["skipped"]}
+    assert stored <= used_ids, seed  # every answer acknowledged before a stop was trained on
