@@ -7,7 +7,9 @@ instant.
 from __future__ import annotations
 
 import argparse
+import logging
 import os
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -67,6 +69,7 @@ SETTING_FLAGS = (
     "wait_min_answers",
     "wait_interval_seconds",
     "wait_poll_seconds",
+    "wait_server_seconds",
 )
 
 
@@ -92,6 +95,11 @@ def add_setting_flags(parser: argparse.ArgumentParser) -> None:
     )
     settings.add_argument(
         "--wait-poll-seconds", type=float, help="[wait] poll_seconds: seconds between polls"
+    )
+    settings.add_argument(
+        "--wait-server-seconds",
+        type=float,
+        help="[wait] server_seconds: start-up gives up on a server it never reached after this",
     )
 
 
@@ -120,4 +128,10 @@ def _run(args: argparse.Namespace) -> int:
         progress=args.progress,
         flags={name: getattr(args, name) for name in SETTING_FLAGS},
     )
-    return main(options)
+    code = main(options)
+    # Everything is written (checkpoint, status, TensorBoard). Tearing down the interpreter
+    # with torch and SB3 loaded takes seconds on a busy machine, and a stop must be quick.
+    logging.shutdown()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
