@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
 from typing import Any
@@ -9,9 +10,10 @@ from typing import Any
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
+from fastapi.routing import APIRoute
 from sqlalchemy.exc import DataError, IntegrityError
 from starlette.exceptions import HTTPException as StarletteHTTPException
-from starlette.routing import Match, Route
+from starlette.routing import compile_path
 
 from leopard import __version__
 from server.checkpoint import WalCheckpointer
@@ -56,14 +58,28 @@ def _describe(error: dict[str, Any]) -> str:
     return f"{location}: {error.get('msg', 'invalid')}" if location else str(error.get("msg"))
 
 
+MethodTable = list[tuple[re.Pattern[str], frozenset[str]]]
+
+
+def _method_table() -> MethodTable:
+    """Each API route's path pattern and methods, for the ``Allow`` header of a 405 (built
+    from the routers themselves: the app's own route list nests included routers)."""
+    table: MethodTable = []
+    for module in ROUTERS:
+        for route in module.router.routes:
+            if isinstance(route, APIRoute):
+                pattern, _format, _convertors = compile_path(API_PREFIX + route.path)
+                table.append((pattern, frozenset(route.methods or ())))
+    return table
+
+
 def _allowed_methods(request: Request) -> str:
     """Every method some route serves at this path (a 405 must list them all)."""
+    path = request.scope["path"]
     methods: set[str] = set()
-    for route in request.app.router.routes:
-        if isinstance(route, Route) and route.methods:
-            match, _ = route.matches(request.scope)
-            if match != Match.NONE:
-                methods |= route.methods
+    for pattern, served in request.app.state.method_table:
+        if pattern.match(path):
+            methods |= served
     return ", ".join(sorted(methods))
 
 
@@ -168,6 +184,7 @@ def create_app(settings: Settings | None = None, *, check_schema: bool = True) -
     app.state.settings = settings
     app.state.database = database
     app.state.hot = hot
+    app.state.method_table = _method_table()
     _install_error_handlers(app)
     for module in ROUTERS:
         app.include_router(module.router, prefix=API_PREFIX)

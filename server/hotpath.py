@@ -20,7 +20,7 @@ import re
 import threading
 from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
-from datetime import datetime
+from datetime import UTC, datetime
 from typing import Any
 
 import psycopg
@@ -73,8 +73,6 @@ class HotPath:
         self.dialect = "postgresql" if engine.dialect.name == "postgresql" else "sqlite"
         processor = UTCDateTime().bind_processor(engine.dialect)
         self._stamp: Callable[[datetime], Any] = processor or (lambda value: value)
-        reader = UTCDateTime().result_processor(engine.dialect, None)
-        self._parse: Callable[[Any], datetime | None] = reader or (lambda value: value)
         self._engine = engine
         self._lock = threading.Lock()
         self._raw: Any = None  # the SQLite connection
@@ -122,8 +120,12 @@ class HotPath:
         return self._stamp(value)
 
     def parse_time(self, value: Any) -> datetime | None:
-        """A stored datetime read back, timezone-aware UTC."""
-        return None if value is None else self._parse(value)
+        """A stored datetime read back, timezone-aware UTC (raw SQLite gives its text)."""
+        if value is None:
+            return None
+        if isinstance(value, str):
+            value = datetime.fromisoformat(value)
+        return value.replace(tzinfo=UTC) if value.tzinfo is None else value.astimezone(UTC)
 
     def _sqlite(self) -> Any:
         if self._raw is None:

@@ -105,6 +105,7 @@ class ServerProcess:
     log_path: Path | None = None
     tokens: dict[str, str] = field(default_factory=dict)
     process: subprocess.Popen[bytes] | None = None
+    workers: int = 1  # uvicorn worker processes (``--workers``)
 
     @property
     def url(self) -> str:
@@ -114,6 +115,7 @@ class ServerProcess:
         """Start the process and wait until ``/api/v1/health`` answers."""
         command = [sys.executable, "-m", "leopard.cli", "server", "--db", self.db_url]
         command += ["--host", "127.0.0.1", "--port", str(self.port)]
+        command += ["--workers", str(self.workers)]
         log = open(self.log_path, "ab") if self.log_path else subprocess.DEVNULL  # noqa: SIM115
         self.process = subprocess.Popen(
             command, env={**os.environ, **self.environment}, stdout=log, stderr=log
@@ -151,9 +153,12 @@ def running_server(
     *,
     environment: Mapping[str, str] | None = None,
     log_path: Path | None = None,
+    workers: int = 1,
 ) -> Iterator[ServerProcess]:
     """Start ``leopard server`` on a migrated database with one token per role; stop it after."""
-    server = ServerProcess(db_url, environment=dict(environment or {}), log_path=log_path)
+    server = ServerProcess(
+        db_url, environment=dict(environment or {}), log_path=log_path, workers=workers
+    )
     server.tokens = {role: server.token(role, f"test-{role}") for role in ROLES}
     server.start()
     try:
