@@ -122,6 +122,11 @@ def _install_error_handlers(app: FastAPI) -> None:
         if error.status_code == 405:
             headers["Allow"] = _allowed_methods(request)
             detail = f"{request.method} is not allowed here; allowed: {headers['Allow']}"
+        elif error.status_code == 404 and detail == "Not Found":  # no route matched
+            detail = (
+                f"no API endpoint at {request.url.path} (names never hold '.' or '..' "
+                "segments; see /docs)"
+            )
         return JSONResponse({"detail": detail}, status_code=error.status_code, headers=headers)
 
 

@@ -38,7 +38,7 @@ from dataclasses import dataclass
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, Field, model_validator
+from pydantic import BaseModel, BeforeValidator, Field, StrictBool, model_validator
 
 from server.npz import ArrayFormatError, Header, decode_npz
 
@@ -56,8 +56,21 @@ __all__ = [
 RENDER_PREFIX = "render_"
 # Bounds that keep every size a sane database integer (and refuse absurd specs up front).
 MAX_HORIZON = 10_000_000
-Dimension = Annotated[int, Field(ge=0, le=2**31 - 1)]
-Count = Annotated[int, Field(ge=1, le=2**31 - 1)]
+
+
+def _not_bool(value: Any) -> Any:
+    if isinstance(value, bool):
+        raise ValueError("must be a number, not true or false")
+    return value
+
+
+# JSON numbers for request bodies: pydantic's lax mode would take true/false as 1/0, which the
+# schema's "integer"/"number" refuses (and integral floats such as 3.0 stay valid integers).
+NotBool = BeforeValidator(_not_bool)
+Int = Annotated[int, NotBool]
+Float = Annotated[float, NotBool]
+Dimension = Annotated[int, Field(ge=0, le=2**31 - 1), NotBool]
+Count = Annotated[int, Field(ge=1, le=2**31 - 1), NotBool]
 # numpy dtype kinds: f float, i signed, u unsigned, b bool.
 NUMBERS, INTEGERS = frozenset("fiu"), frozenset("iu")
 
@@ -72,14 +85,14 @@ class SpaceSpec(BaseModel):
     dtype: Literal["float", "uint8", "int"] = Field(
         default="float", description="Box only: float (float32), uint8 (images HxWxC) or int"
     )
-    n: int | None = Field(
-        default=None, ge=1, le=2**31 - 1, description="number of actions/states (Discrete)"
+    n: Annotated[int, Field(ge=1, le=2**31 - 1), NotBool] | None = Field(
+        default=None, description="number of actions/states (Discrete)"
     )
     nvec: list[Count] | None = Field(
         default=None, min_length=1, max_length=4096, description="MultiDiscrete sizes"
     )
-    low: float | None = Field(default=None, description="lowest finite bound of a Box, if any")
-    high: float | None = Field(default=None, description="highest finite bound of a Box, if any")
+    low: Float | None = Field(default=None, description="lowest finite bound of a Box, if any")
+    high: Float | None = Field(default=None, description="highest finite bound of a Box, if any")
 
     @model_validator(mode="after")
     def _consistent(self) -> SpaceSpec:
@@ -119,7 +132,7 @@ class RenderArraySpec(BaseModel):
     """One ``render_<name>`` array: its trailing shape and whether it has a row per state."""
 
     shape: list[Dimension] = Field(default_factory=list, max_length=16)
-    per_step: bool = True
+    per_step: StrictBool = True
     dtype: Literal["float", "int", "uint8"] = "float"
 
     def stored_dtype(self) -> np.dtype[Any]:
@@ -131,7 +144,7 @@ class EnvArraySpec(BaseModel):
 
     observation_space: SpaceSpec
     action_space: SpaceSpec
-    horizon: int = Field(ge=1, le=MAX_HORIZON)
+    horizon: Int = Field(ge=1, le=MAX_HORIZON)
     render_arrays: dict[str, RenderArraySpec] = Field(default_factory=dict, max_length=64)
 
 

@@ -91,6 +91,14 @@ _DESCRIBED = {
 }
 
 
+def absent_not_null(schema: dict[str, Any]) -> None:
+    """``json_schema_extra`` for an optional form field: a form cannot send null, only leave
+    the field out, so its schema is the non-null branch alone."""
+    branches = [branch for branch in schema.pop("anyOf", []) if branch.get("type") != "null"]
+    if len(branches) == 1:
+        schema.update(branches[0])
+
+
 def errors(*codes: int, body: bool = False) -> dict[int | str, dict[str, Any]]:
     """OpenAPI ``responses`` documenting the error statuses a route may return (and 400 for
     an undecodable body when it takes one). Every route may answer 401, 413 and 422."""

@@ -7,6 +7,7 @@ the line disappears when the cause goes away.
 
 from __future__ import annotations
 
+import ipaddress
 import threading
 from collections.abc import Callable
 
@@ -14,9 +15,24 @@ import viser
 
 from server.client import LeopardClient
 from webui.errors import TokenMissing, describe, is_auth_error
+from webui.viser_compat import peer_of
 
 TOKEN_KEY = "leopard_token"
 RETRY_SECONDS = 2.0
+
+
+def is_local(client: viser.ClientHandle) -> bool:
+    """Whether ``client``'s browser runs on this machine: a loopback peer, not behind a proxy
+    (a reverse proxy on this host would make every browser look local)."""
+    peer = peer_of(client)
+    if peer.host is None or peer.forwarded:
+        return False
+    try:
+        address = ipaddress.ip_address(peer.host)
+    except ValueError:
+        return False
+    mapped = getattr(address, "ipv4_mapped", None)  # ::ffff:127.0.0.1 on a dual-stack socket
+    return bool((mapped or address).is_loopback)
 
 
 class Session:
@@ -25,7 +41,8 @@ class Session:
     Args:
         client: the browser.
         server_url: the feedback server.
-        default_token: the token from the command line, used when the browser has none.
+        default_token: the token from the command line, used when the browser has none and
+            runs on this machine (`is_local`); everyone else signs in with their own.
         on_signed_in: called (once) with the session when the first sign-in succeeds.
     """
 
@@ -92,7 +109,7 @@ class Session:
             return None
 
     def _sign_in_loop(self) -> None:
-        token = self._remembered_token() or self._default_token
+        token = self._remembered_token() or (self._default_token if is_local(self.client) else None)
         while not self._closed.is_set() and self.api is None:
             if token is None:
                 self.report(TokenMissing())

@@ -10,6 +10,7 @@ from server import answers
 from server.deps import DB, IdPath, Labelling, errors
 from server.errors import Forbidden
 from server.schemas import ENV_NAME_PATTERN, MAX_INT, AnswerChange, AnswerRecord
+from server.schemas.common import PERSON_PATTERN
 
 router = APIRouter(tags=["answers"])
 
@@ -20,7 +21,13 @@ async def list_answers(
     caller: Labelling,
     mine: bool = True,
     labeller: Annotated[
-        str | None, Query(min_length=1, max_length=200, description="admins: this person's")
+        str | None,
+        Query(
+            min_length=1,
+            max_length=200,
+            pattern=PERSON_PATTERN,
+            description="admins: this person's",
+        ),
     ] = None,
     env: Annotated[str | None, Query(pattern=ENV_NAME_PATTERN, max_length=200)] = None,
     before: Annotated[

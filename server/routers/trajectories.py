@@ -8,7 +8,16 @@ from fastapi import APIRouter, File, Form, Response, UploadFile
 from pydantic import AfterValidator
 
 from server import crud
-from server.deps import DB, AnyCaller, AppSettings, IdPath, Training, errors, repeated
+from server.deps import (
+    DB,
+    AnyCaller,
+    AppSettings,
+    IdPath,
+    Training,
+    absent_not_null,
+    errors,
+    repeated,
+)
 from server.schemas import ENV_NAME_PATTERN, MAX_INT, NAME_PATTERN, TrajectoryPublic, no_nul
 from server.schemas.common import TEXT_SCHEMA
 from server.uploads import validated_upload
@@ -31,7 +40,9 @@ async def upload_trajectory(
     file: Annotated[UploadFile, File(description="npz archive (see server.arrays)")],
     env: Annotated[str, Form(pattern=ENV_NAME_PATTERN, max_length=200)],
     run: Annotated[str | None, Form(pattern=NAME_PATTERN, max_length=200)] = None,
-    iteration: Annotated[int | None, Form(ge=0, le=MAX_INT)] = None,
+    iteration: Annotated[
+        int | None, Form(ge=0, le=MAX_INT, json_schema_extra=absent_not_null)
+    ] = None,
     policy_checkpoint: Annotated[
         str | None, Form(max_length=4096, json_schema_extra=TEXT_SCHEMA), AfterValidator(no_nul)
     ] = None,

@@ -6,6 +6,8 @@ from typing import Annotated, Any, Literal
 
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field
 
+from server.arrays import NotBool
+
 Role = Literal["labeller", "trainer", "admin"]
 Polarity = Literal["positive", "negative"]
 Choice = Literal["a", "b", "equal", "skip"]
@@ -21,8 +23,8 @@ NAME_PATTERN = r"^[A-Za-z0-9_.:@\-]*[A-Za-z0-9_:@\-][A-Za-z0-9_.:@\-]*$"
 PERSON_PATTERN = r"^[^\x00-\x1f\x7f]*[^\x00-\x1f\x7f ][^\x00-\x1f\x7f]*$"
 # INTEGER columns are 32-bit on PostgreSQL: bound every id and count so none overflows.
 MAX_INT = 2**31 - 1
-Id = Annotated[int, Field(ge=1, le=MAX_INT)]
-Count = Annotated[int, Field(ge=0, le=MAX_INT)]
+Id = Annotated[int, Field(ge=1, le=MAX_INT), NotBool]
+Count = Annotated[int, Field(ge=0, le=MAX_INT), NotBool]
 EnvName = Annotated[str, Field(pattern=ENV_NAME_PATTERN, max_length=200)]
 RunName = Annotated[str, Field(pattern=NAME_PATTERN, max_length=200)]
 

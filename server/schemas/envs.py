@@ -8,7 +8,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import AfterValidator, BaseModel, Field, field_validator, model_validator
 
-from server.arrays import EnvArraySpec
+from server.arrays import EnvArraySpec, Float, Int, NotBool
 from server.schemas.common import (
     LINE_SCHEMA,
     MAX_INT,
@@ -56,7 +56,7 @@ class EnvCreate(EnvArraySpec):
         description="a module to import before making the env, e.g. 'minigrid'",
     )
     kwargs: dict[str, Any] = Field(default_factory=dict, description="keyword arguments")
-    fragment_length: int = Field(ge=1, le=MAX_INT)
+    fragment_length: Int = Field(ge=1, le=MAX_INT)
     task: Task = Field(default="", description="what 'better' means, shown above the clips")
     render_path: RenderPath = Field(
         default="render_state",
@@ -123,8 +123,8 @@ class RunUpdate(BaseModel):
         AfterValidator(no_nul),
         Field(min_length=1, max_length=64, json_schema_extra=TEXT_SCHEMA),
     ]
-    iteration: int = Field(default=0, ge=0, le=MAX_INT)
-    progress: float = Field(default=0.0, ge=0.0, le=1.0, allow_inf_nan=False)
+    iteration: Int = Field(default=0, ge=0, le=MAX_INT)
+    progress: Float = Field(default=0.0, ge=0.0, le=1.0, allow_inf_nan=False)
     metrics: list[dict[str, MetricValue]] = Field(
         default_factory=list,
         max_length=100_000,
@@ -137,8 +137,8 @@ class RunUpdate(BaseModel):
         ]
         | None
     ) = Field(default=None, description="one human line: what the trainer is doing or awaits")
-    answers_needed: int | None = Field(
-        default=None, ge=0, le=MAX_INT, description="answers still needed before the next iteration"
+    answers_needed: Annotated[int, Field(ge=0, le=MAX_INT), NotBool] | None = Field(
+        default=None, description="answers still needed before the next iteration"
     )
 
     @field_validator("metrics")

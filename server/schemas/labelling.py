@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 from datetime import datetime
+from typing import Annotated
 
-from pydantic import BaseModel, Field, model_validator
+from pydantic import BaseModel, Field, StrictBool, model_validator
 
+from server.arrays import Float, NotBool
 from server.schemas.common import Choice, Count, EnvName, FragmentRef, Id, Key, RunName
 
 MAX_LEASE_SECONDS = 3600.0
@@ -18,9 +20,9 @@ class QueryCreate(BaseModel):
     env: EnvName
     fragment_a: FragmentRef
     fragment_b: FragmentRef
-    priority: float = Field(default=0.0, allow_inf_nan=False)
-    answers_wanted: int | None = Field(
-        default=None, ge=1, le=1000, description="default: the server's answers_per_query"
+    priority: Float = Field(default=0.0, allow_inf_nan=False)
+    answers_wanted: Annotated[int, Field(ge=1, le=1000), NotBool] | None = Field(
+        default=None, description="default: the server's answers_per_query"
     )
     run: RunName | None = Field(
         default=None, description="the run asking; default: fragment_a's trajectory's run"
@@ -50,7 +52,7 @@ class QueryPublic(BaseModel):
 
 class QueryPriority(BaseModel):
     id: Id
-    priority: float = Field(allow_inf_nan=False)
+    priority: Float = Field(allow_inf_nan=False)
 
 
 class QueryUpdate(BaseModel):
@@ -85,13 +87,9 @@ class QueueStats(BaseModel):
 class LeaseRequest(BaseModel):
     env: EnvName | None = None
     run: RunName | None = Field(default=None, description="lease only this run's queries")
-    seconds: float | None = Field(
-        default=None,
-        gt=0,
-        le=MAX_LEASE_SECONDS,
-        allow_inf_nan=False,
-        description="default: the server's lease time",
-    )
+    seconds: (
+        Annotated[float, Field(gt=0, le=MAX_LEASE_SECONDS, allow_inf_nan=False), NotBool] | None
+    ) = Field(default=None, description="default: the server's lease time")
 
 
 class QueryLease(BaseModel):
@@ -108,8 +106,8 @@ class QueryLease(BaseModel):
 
 class AnswerCreate(BaseModel):
     choice: Choice
-    seconds: float = Field(ge=0, le=86_400, allow_inf_nan=False, description="time taken")
-    lease_next: bool = Field(
+    seconds: Float = Field(ge=0, le=86_400, allow_inf_nan=False, description="time taken")
+    lease_next: StrictBool = Field(
         default=False, description="also lease your next query of the same env (as `next`)"
     )
     next_run: RunName | None = Field(

@@ -1,39 +1,49 @@
-"""Fuzz every operation of the served OpenAPI document (schemathesis): never a 5xx."""
+"""schemathesis, every check and every phase (coverage, fuzzing, stateful), on every operation of
+the served OpenAPI document: no failure at all (not only no 5xx).
+
+`schemathesis.toml` beside this file lists the operations whose bodies carry rules a JSON Schema
+cannot state (so a schema-valid body may get a 422), and why.
+"""
 
 from __future__ import annotations
 
-import schemathesis
-from hypothesis import HealthCheck, given, settings
-from schemathesis.checks import not_a_server_error
+import re
+import subprocess
+import sys
+from pathlib import Path
 
 from tests.server.helpers import new_env, trajectory
 from tests.support.server_process import ServerProcess
 
-EXAMPLES_PER_OPERATION = 15  # about 25 operations: a few hundred requests in all
+CONFIG = Path(__file__).with_name("schemathesis.toml")
+EXAMPLES_PER_OPERATION = 8  # with the coverage phase's own cases: about 2,000 requests in all
 
 
-def test_no_operation_answers_with_a_server_error(leopard_server: ServerProcess) -> None:
+def test_every_operation_passes_every_schemathesis_check(leopard_server: ServerProcess) -> None:
     trainer = leopard_server.client("trainer")
     env = new_env(trainer)
     stored = trainer.upload_trajectory(env, trajectory(20))
     trainer.create_query(env, (stored.id, 0, 8), (stored.id, 8, 8))
-    schema = schemathesis.openapi.from_url(f"{leopard_server.url}/openapi.json")
-    headers = {"Authorization": f"Bearer {leopard_server.tokens['admin']}"}
-    operations = [result.ok() for result in schema.get_all_operations()]  # type: ignore[union-attr]
-    assert len(operations) >= 20
-
-    for operation in operations:
-
-        @given(case=operation.as_strategy())
-        @settings(
-            max_examples=EXAMPLES_PER_OPERATION,
-            deadline=None,
-            suppress_health_check=list(HealthCheck),
-            database=None,
-        )
-        def call(case: schemathesis.Case) -> None:
-            case.call_and_validate(
-                base_url=leopard_server.url, headers=headers, checks=[not_a_server_error]
-            )
-
-        call()
+    command = [
+        str(Path(sys.executable).with_name("st")),
+        "--config-file",
+        str(CONFIG),
+        "--no-color",
+        "run",
+        f"{leopard_server.url}/openapi.json",
+        "--checks",
+        "all",
+        "--max-examples",
+        str(EXAMPLES_PER_OPERATION),
+        "--header",
+        f"Authorization: Bearer {leopard_server.tokens['admin']}",
+    ]
+    done = subprocess.run(command, capture_output=True, text=True, timeout=900, check=False)
+    report = done.stdout + done.stderr
+    assert done.returncode == 0, report[-12_000:]
+    selected, tested = (
+        re.search(r"Selected: (\d+)/(\d+)", report),
+        re.search(r"Tested: (\d+)", report),
+    )
+    assert selected and tested, report[-2_000:]
+    assert int(tested[1]) == int(selected[1]) == int(selected[2])  # every operation was tested

@@ -65,7 +65,13 @@ def _private(name: str) -> bool:
 
 
 def test_only_the_adapter_uses_private_names_of_viser() -> None:
-    assert _private_names(ADAPTER) == ["viser._messages", "image._data"]
+    assert sorted(_private_names(ADAPTER)) == [
+        "client._viser_server",  # peer_of: the raw websocket of a client
+        "client._viser_server._websock_server",
+        "client._viser_server._websock_server._live_connections",
+        "image._data",
+        "viser._messages",
+    ]
     others = {p.name: _private_names(p) for p in sorted(WEBUI.glob("*.py")) if p != ADAPTER}
     assert {name: found for name, found in others.items() if found} == {}
 
