@@ -20,6 +20,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 TransitionInput = Literal["obs", "act", "next_obs"]
+QueryStrategy = Literal["newest", "uniform", "disagreement", "entropy"]
 TRANSITION_INPUTS: tuple[TransitionInput, ...] = ("obs", "act", "next_obs")
 
 PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
@@ -50,6 +51,8 @@ class RewardNetConfig(StrictConfig):
         activation: hidden-layer nonlinearity.
         normalize_observations: standardise Box observations with running statistics of the
             data the model is trained on (Discrete observations are one-hot instead).
+        ensemble_size: K members, each trained on its own bootstrap of the feedback, run in
+            one batched forward pass; the reward is their mean. 1: a single model.
     """
 
     # TOML and YAML only have lists: tuples are accepted from them.
@@ -59,6 +62,7 @@ class RewardNetConfig(StrictConfig):
     )
     activation: Literal["relu", "tanh", "leaky_relu"] = "leaky_relu"
     normalize_observations: bool = True
+    ensemble_size: PositiveInt = 1
 
     @model_validator(mode="after")
     def _distinct_inputs(self) -> RewardNetConfig:
@@ -121,6 +125,13 @@ class LoopConfig(StrictConfig):
         fragment_length: length of each fragment in a preference query.
         newest_fraction: chance that a fragment is drawn from the newest trajectories rather
             than from the whole pool (the bias of GetPreferences).
+        query_selection: which pairs are asked (`trainer.query_selection`): "newest" (random
+            pairs biased by ``newest_fraction``), "uniform" (random pairs of the whole pool),
+            "disagreement" (the candidates whose preference probability the ensemble members
+            disagree on most; needs ``reward_model.ensemble_size >= 2``), "entropy" (the
+            candidates whose mean preference probability is nearest 1/2).
+        candidate_factor: "disagreement" and "entropy" score this many times
+            ``queries_per_iteration`` uniformly drawn candidate pairs and ask the best.
         n_envs: parallel environments; None takes the zoo's setting (1 when it has none).
         device: torch device of the reward model and the agent ("cpu", "cuda", "auto").
         agent: keyword arguments for the SB3 constructor, over the zoo's.
@@ -133,6 +144,8 @@ class LoopConfig(StrictConfig):
     queries_per_iteration: Annotated[int, Field(ge=0)] = 32
     fragment_length: PositiveInt = 16
     newest_fraction: Fraction = 0.5
+    query_selection: QueryStrategy = "newest"
+    candidate_factor: PositiveInt = 8
     n_envs: PositiveInt | None = None
     device: str = "cpu"
     agent: dict[str, Any] = Field(default_factory=dict)
@@ -145,6 +158,15 @@ class LoopConfig(StrictConfig):
             raise ValueError(
                 f"rollout_steps ({self.rollout_steps}) must cover iterations + 1 = "
                 f"{self.iterations + 1} phases"
+            )
+        return self
+
+    @model_validator(mode="after")
+    def _strategy_has_members(self) -> LoopConfig:
+        if self.query_selection == "disagreement" and self.reward_model.ensemble_size < 2:
+            raise ValueError(
+                "query_selection 'disagreement' needs reward_model.ensemble_size >= 2 "
+                f"(members to disagree), got {self.reward_model.ensemble_size}"
             )
         return self
 

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -86,12 +87,16 @@ class FeedbackBatch:
     Attributes:
         positive, negative, agent: ``[b_s]`` int64 positions in that source.
         preferences: ``[b_p]`` int64 positions in the dataset's ``strict_preferences``.
+        member_weights: for an ensemble, each member's bootstrap multiplicity of every drawn
+            item, ``{source: [K, b_s]}`` (`Bootstrap.weigh`); None: every item counts once
+            for every member.
     """
 
     positive: np.ndarray
     negative: np.ndarray
     agent: np.ndarray
     preferences: np.ndarray
+    member_weights: Mapping[str, np.ndarray] | None = None
 
 
 def batch_sizes(config: RewardTrainingConfig) -> dict[str, int]:
@@ -114,7 +119,43 @@ def sample_batch(
         name: np.sort(rng.choice(sizes[name], size=min(wanted[name], sizes[name]), replace=False))
         for name in SOURCES
     }
-    return FeedbackBatch(**{name: drawn[name].astype(np.int64) for name in SOURCES})
+    positive, negative, agent, preferences = (drawn[name].astype(np.int64) for name in SOURCES)
+    return FeedbackBatch(positive, negative, agent, preferences)
+
+
+@dataclass(frozen=True)
+class Bootstrap:
+    """Each ensemble member's bootstrap of a dataset, as multiplicities.
+
+    Member k's bootstrap resamples each source with replacement to its own size (positives,
+    negatives, agent trajectories: their terms of the demonstration order; strict
+    preferences: their one-pair orders). A batch is drawn once for all members; member k
+    weighs each drawn item's term (and its normalising factor) by its multiplicity, so an
+    item absent from k's bootstrap teaches k nothing.
+
+    Attributes:
+        counts: ``{source: [K, size]}`` float multiplicities.
+    """
+
+    counts: Mapping[str, np.ndarray]
+
+    @classmethod
+    def draw(cls, dataset: FeedbackDataset, members: int, rng: np.random.Generator) -> Bootstrap:
+        """Multinomial resampling counts of every source, for ``members`` members."""
+        counts = {}
+        for name, size in dataset.source_sizes().items():
+            uniform = np.full(size, 1.0 / size) if size else np.zeros(0)
+            counts[name] = rng.multinomial(size, uniform, size=members).astype(np.float64)
+        return cls(counts)
+
+    @property
+    def members(self) -> int:
+        return len(next(iter(self.counts.values())))
+
+    def weigh(self, batch: FeedbackBatch) -> FeedbackBatch:
+        """``batch`` with each member's multiplicities of its items."""
+        weights = {name: self.counts[name][:, getattr(batch, name)] for name in SOURCES}
+        return replace(batch, member_weights=weights)
 
 
 def restrict_ranking(ranking: Ranking | None, chosen: np.ndarray) -> Ranking | None:

@@ -29,8 +29,14 @@ order built from the batch's items, as the definition reads:
 The masks take ``m (P + N + 2)^2`` bytes for ``P`` positive and ``N`` negative demonstrations
 (``m`` = 1, or 2 when split), whatever the size of the agent pool; a batch's slice of them is
 ``[m, b, b]`` over its ``b`` full trajectories, as before. Its preference orders are one stacked
-group of constant masks. ``tests/trainer/test_rrpo.py`` checks the masks against orders built
-from random batches, ``tests/trainer/test_leopard_loss.py`` the loss and its gradient.
+group of constant masks.
+
+An ensemble (`RewardNet.n_members` K > 1) is one loss per member, all from one forward pass:
+the terms are ``[K, n]``, a member weighs each item by its bootstrap multiplicity
+(`trainer.dataset.Bootstrap`, carried by the batch), and the loss is the members' mean (their
+parameters are disjoint, so each member follows its own gradient).
+``tests/trainer/test_rrpo.py`` checks the masks against orders built from random batches,
+``tests/trainer/test_leopard_loss.py`` the loss and its gradient.
 """
 
 from __future__ import annotations
@@ -48,7 +54,7 @@ from trainer.rrpo import (
     SlotOrders,
     adjacent_pair_orders,
     demonstration_orders,
-    rrpo_fragment_terms,
+    rrpo_member_terms,
 )
 from trainer.types import Trajectory
 
@@ -67,22 +73,25 @@ def smoothness_loss(rewards: torch.Tensor, segment: torch.Tensor) -> torch.Tenso
     """Mean over items of the mean squared step-to-step change of reward (App. B.1.3).
 
     Args:
-        rewards: ``[N]`` per-transition rewards of concatenated full trajectories.
+        rewards: ``[N]`` per-transition rewards of concatenated full trajectories, or
+            ``[K, N]`` for K ensemble members.
         segment: ``[N]`` item of each transition (non-decreasing).
 
     Returns:
-        Scalar; items with a single transition have no step-to-step change and are left out.
+        Scalar (``[K]`` for members); items with a single transition have no step-to-step
+        change and are left out.
     """
     segment = segment.to(rewards.device)
     same_item = segment[1:] == segment[:-1]
-    squared = (rewards[1:] - rewards[:-1]) ** 2 * same_item
+    squared = (rewards[..., 1:] - rewards[..., :-1]) ** 2 * same_item
     n_items = int(segment.max()) + 1 if len(segment) else 0
-    per_item = rewards.new_zeros(n_items).index_add(0, segment[1:], squared)
+    per_item = rewards.new_zeros((*rewards.shape[:-1], n_items))
+    per_item = per_item.index_add(-1, segment[1:], squared)
     steps = rewards.new_zeros(n_items).index_add(0, segment[1:], same_item.to(rewards.dtype))
     has_steps = steps > 0
     if not bool(has_steps.any()):
-        return rewards.sum() * 0.0
-    return (per_item[has_steps] / steps[has_steps]).mean()
+        return rewards.sum(dim=-1) * 0.0
+    return (per_item[..., has_steps] / steps[has_steps]).mean(dim=-1)
 
 
 class LeopardLoss:
@@ -92,6 +101,8 @@ class LeopardLoss:
         dataset: all feedback of this iteration (fixes the per-source dataset weights).
         config: betas, smoothness weight, demonstration-order variant.
     """
+
+    trains_members = True  # one loss per ensemble member, weighted by its bootstrap
 
     def __init__(self, dataset: FeedbackDataset, config: RewardTrainingConfig) -> None:
         self.dataset = dataset
@@ -176,29 +187,53 @@ class LeopardLoss:
     def _normalised_nll(
         self, terms: torch.Tensor, factors: torch.Tensor, source: np.ndarray
     ) -> torch.Tensor:
-        """Sum over sources of weight x (source's terms / source's batch factor)."""
+        """Per member ``[K]``: sum over sources of weight x (source's terms / source's batch
+        factor); ``terms [K, n]`` and ``factors`` (``[n]``, or ``[K, n]`` bootstrap-weighted)."""
         source_t = torch.as_tensor(source, device=terms.device)
-        nll = terms.new_zeros(())
+        nll = terms.new_zeros(terms.shape[0])
         for s in range(len(SOURCES)):
             in_source = source_t == s
-            batch_factor = float(factors[in_source].sum())
-            if batch_factor > 0 and self.source_weights[s] > 0:
-                nll = nll + self.source_weights[s] * terms[in_source].sum() / batch_factor
+            if self.source_weights[s] == 0:
+                continue
+            source_terms = terms[:, in_source].sum(dim=-1)
+            if factors.ndim == 1:
+                batch_factor = float(factors[in_source].sum())
+                if batch_factor > 0:
+                    nll = nll + self.source_weights[s] * source_terms / batch_factor
+                continue
+            member_factor = factors[:, in_source].sum(dim=-1).to(terms.dtype)
+            # A member none of whose drawn items of this source is in its bootstrap skips it.
+            share = source_terms / member_factor.clamp(min=1e-12)
+            nll = nll + self.source_weights[s] * torch.where(member_factor > 0, share, 0.0)
         return nll
 
+    def _item_weights(self, batch: FeedbackBatch, device: torch.device) -> torch.Tensor | None:
+        """``[K, n]`` bootstrap multiplicities of the batch's items (both fragments of a
+        preference take its multiplicity), or None without a bootstrap."""
+        weights = batch.member_weights
+        if weights is None:
+            return None
+        parts = [weights["positive"], weights["negative"], weights["agent"]]
+        parts.append(np.repeat(weights["preferences"], 2, axis=1))
+        return torch.as_tensor(np.concatenate(parts, axis=1), device=device)
+
     def __call__(self, model: RewardNet, batch: FeedbackBatch) -> torch.Tensor:
-        """Scalar loss on one batch: weighted normalised NLL + smoothness."""
+        """Scalar loss on one batch: weighted normalised NLL + smoothness (for an ensemble,
+        the mean over members of each member's loss)."""
         items, source = self._items(batch)
         transitions = TransitionBatch.from_trajectories(items)
-        rewards = model.batch_rewards(transitions)
+        rewards = model.batch_member_rewards(transitions)  # [K, N]
         returns = segment_returns(rewards, transitions)
         n_full = int(np.searchsorted(source, _PREFERENCES))
         orders = self._orders(batch, n_full, len(source) - n_full)
-        terms, counts = rrpo_fragment_terms(returns, orders)
-        lengths = transitions.lengths.to(counts.device)
-        nll = self._normalised_nll(terms, lengths * counts, source)
+        terms, counts = rrpo_member_terms(returns, orders)
+        factors = transitions.lengths.to(counts.device) * counts
+        weights = self._item_weights(batch, terms.device)
+        if weights is not None:
+            terms, factors = terms * weights.to(terms.dtype), factors * weights
+        nll = self._normalised_nll(terms, factors, source)
         if self.config.smoothness_weight == 0 or n_full == 0:
-            return nll
+            return nll.mean()
         n_full_steps = int(transitions.lengths[:n_full].sum())
-        smooth = smoothness_loss(rewards[:n_full_steps], transitions.segment[:n_full_steps])
-        return nll + self.config.smoothness_weight * smooth
+        smooth = smoothness_loss(rewards[:, :n_full_steps], transitions.segment[:n_full_steps])
+        return (nll + self.config.smoothness_weight * smooth).mean()

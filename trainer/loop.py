@@ -24,11 +24,11 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 
 from trainer.config import LoopConfig, RewardTrainingConfig
 from trainer.dataset import FeedbackDataset
-from trainer.fragments import sample_fragment_pairs
 from trainer.interrupt import StopRequested
 from trainer.leopard_loss import LeopardLoss, LossFactory
 from trainer.loop_state import AgentPhase, LoopState
 from trainer.parts import LoopParts
+from trainer.query_selection import Pair, QuerySelection, score_pairs, select_queries
 from trainer.reward_net import RewardNet
 from trainer.reward_training import RewardTrainingResult, train_reward_model
 from trainer.rollout import collect_trajectories
@@ -98,12 +98,15 @@ class IterationReport:
             training this iteration, in order.
         feedback_counts: totals so far: "preferences" (strict), "equal", "positive",
             "negative", "agent_trajectories".
+        query_disagreement: the ensemble's mean disagreement over the iteration's candidate
+            queries, before its reward training; None for a single model.
     """
 
     iteration: int
     reward_training: RewardTrainingResult
     agent_returns: tuple[float, ...]
     feedback_counts: dict[str, int] = field(default_factory=dict)
+    query_disagreement: float | None = None
 
     @property
     def agent_return_mean(self) -> float:
@@ -159,6 +162,8 @@ class LeopardLoop:
         self.stop = stop or threading.Event()
         self.state = LoopState()
         self.reports: list[IterationReport] = []
+        # The latest GetPreferences' selection, for a source that publishes its scores.
+        self.query_selection: QuerySelection | None = None
 
     # -- state -------------------------------------------------------------------------------
 
@@ -202,23 +207,32 @@ class LeopardLoop:
         self.state.started = True
         self._notify("random_rollouts")
 
-    def _ask_preferences(self) -> None:
+    def score_pairs(self, pool: Sequence[Trajectory], pairs: Sequence[Pair]) -> list[float]:
+        """Scores of ``pairs`` of fragments of ``pool`` by the newest reward model, under the
+        configured (scored) query selection."""
+        strategy, beta = self.config.query_selection, self.config.reward_training.beta_preferences
+        model = self.parts.reward_model
+        return score_pairs(strategy, model, pool, pairs, beta=beta).tolist()
+
+    def _ask_preferences(self) -> float | None:
+        """GetPreferences; returns the ensemble's disagreement over the candidates."""
         pool = self.state.pool + self.state.new_trajectories
-        count = self.config.queries_per_iteration
-        if count:
-            pairs = sample_fragment_pairs(
-                [t.length for t in pool],
-                count,
-                fragment_length=self.config.fragment_length,
-                rng=self.rng,
+        self.query_selection = None
+        if self.config.queries_per_iteration:
+            self.query_selection = select_queries(
+                self.config,
+                self.parts.reward_model,
+                pool,
                 n_newest=len(self.state.new_trajectories),
-                newest_fraction=self.config.newest_fraction,
+                rng=self.rng,
             )
+            pairs = self.query_selection.pairs
             self.state.preferences += self.source.preferences(pool, pairs)
         # The newest rollouts come from the previous phase (0: the random rollouts).
         self.state.pool_iterations += [self.iteration - 1] * len(self.state.new_trajectories)
         self.state.pool, self.state.new_trajectories = pool, []
         self._notify("preferences")
+        return None if self.query_selection is None else self.query_selection.disagreement
 
     def _dataset(self, demos: DemonstrationSet) -> FeedbackDataset:
         return FeedbackDataset(
@@ -244,7 +258,7 @@ class LeopardLoop:
 
     def _learn_reward(self) -> AgentPhase:
         """GetPreferences and TrainRewardModel; the agent phase that follows them."""
-        self._ask_preferences()
+        disagreement = self._ask_preferences()
         demos = self.source.demonstrations()
         training = self.reward_trainer(
             self.parts.reward_model,
@@ -255,7 +269,7 @@ class LeopardLoop:
         )
         self._notify("reward_model")
         target = self.parts.agent.num_timesteps + self.config.steps_per_iteration
-        return AgentPhase(target, training, self._counts(demos))
+        return AgentPhase(target, training, self._counts(demos), query_disagreement=disagreement)
 
     def _train_agent(self, phase: AgentPhase) -> None:
         """TrainAgent up to the phase's target step count, or until ``stop``."""
@@ -290,6 +304,7 @@ class LeopardLoop:
             reward_training=phase.reward_training,
             agent_returns=tuple(t.true_return for t in phase.episodes),
             feedback_counts=phase.feedback_counts,
+            query_disagreement=phase.query_disagreement,
         )
         self.reports.append(report)
         self._notify("agent")

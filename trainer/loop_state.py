@@ -41,12 +41,15 @@ class AgentPhase:
         reward_training: what this iteration's reward-model training did.
         feedback_counts: the feedback totals it trained on (for the report).
         episodes: episodes completed by the agent so far in this phase.
+        query_disagreement: the ensemble's mean disagreement over this iteration's candidate
+            queries (`trainer.query_selection`); None for a single model.
     """
 
     target_timesteps: int
     reward_training: RewardTrainingResult
     feedback_counts: dict[str, int]
     episodes: list[Trajectory] = field(default_factory=list)
+    query_disagreement: float | None = None
 
 
 @dataclass
@@ -108,6 +111,7 @@ class LoopState:
                 "reward_training": dataclasses.asdict(phase.reward_training),
                 "feedback_counts": phase.feedback_counts,
                 "episodes": store.put_all(phase.episodes),
+                "query_disagreement": phase.query_disagreement,
             },
         }
         (directory / STATE_FILE).write_text(json.dumps(scalars, default=_json_int))
@@ -133,6 +137,7 @@ class LoopState:
                 reward_training=_training_from(phase["reward_training"]),
                 feedback_counts=phase["feedback_counts"],
                 episodes=store.get_all(phase["episodes"]),
+                query_disagreement=phase.get("query_disagreement"),
             ),
         )
 

@@ -1,14 +1,20 @@
-"""The learnt reward ``R_theta(s, a, s')``: an MLP over transitions.
+"""The learnt reward ``R_theta(s, a, s')``: an MLP over transitions, or an ensemble of them.
 
 Discrete observations and actions are one-hot encoded; Box observations are standardised with
 running statistics (`RewardNet.update_normalizer`). A fragment's return is the sum of its
 per-transition rewards, computed for a whole batch of fragments in one forward pass.
+
+With ``ensemble_size = K > 1`` the network holds K members with their own weights, stacked
+(`EnsembleLinear`), so all members run in one batched matrix product per layer; the reward the
+agent sees (`RewardNet.forward`) is the members' mean, and `RewardNet.member_rewards` gives
+each member's. With K = 1 the layers are plain `nn.Linear`: the single model, unchanged.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from itertools import pairwise
 
 import gymnasium as gym
 import numpy as np
@@ -68,8 +74,32 @@ class TransitionBatch:
         )
 
 
+class EnsembleLinear(nn.Module):
+    """K independent linear layers applied in one batched product.
+
+    Args:
+        members: K ``nn.Linear`` of equal shape; their (initial) weights are stacked.
+
+    Inputs ``[N, in]`` (shared by all members) or ``[K, N, in]`` give ``[K, N, out]``.
+    """
+
+    def __init__(self, members: Sequence[nn.Linear]) -> None:
+        super().__init__()
+        self.in_features = members[0].in_features
+        self.out_features = members[0].out_features
+        self.weight = nn.Parameter(torch.stack([m.weight.detach() for m in members]))
+        self.bias = nn.Parameter(torch.stack([m.bias.detach() for m in members]))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        # [N, in] broadcasts against [K, in, out]; baddbmm fuses the bias for [K, N, in].
+        if x.ndim == 2:
+            return torch.matmul(x, self.weight.transpose(1, 2)) + self.bias[:, None, :]
+        return torch.baddbmm(self.bias[:, None, :], x, self.weight.transpose(1, 2))
+
+
 class RewardNet(nn.Module):
-    """MLP reward over the transition parts named in ``config.inputs``.
+    """MLP reward over the transition parts named in ``config.inputs``; with
+    ``config.ensemble_size`` K > 1, K such MLPs whose mean is the reward.
 
     Args:
         observation_space: Box or Discrete.
@@ -94,16 +124,29 @@ class RewardNet(nn.Module):
         self.action_space = action_space
         obs_width = _space_width(observation_space)
         widths = {"obs": obs_width, "act": _space_width(action_space), "next_obs": obs_width}
+        input_width = sum(widths[name] for name in self.config.inputs)
+        # Member by member, so member 0 draws the same initial weights as a single model.
+        members = [self._linear_layers(input_width) for _ in range(self.config.ensemble_size)]
+        activation = _ACTIVATIONS[self.config.activation]
         layers: list[nn.Module] = []
-        width = sum(widths[name] for name in self.config.inputs)
-        for hidden in self.config.hidden_sizes:
-            layers += [nn.Linear(width, hidden), _ACTIVATIONS[self.config.activation]()]
-            width = hidden
-        layers.append(nn.Linear(width, 1))
+        for depth, first in enumerate(members[0]):
+            if depth:
+                layers.append(activation())
+            stacked = [member[depth] for member in members]
+            layers.append(first if len(members) == 1 else EnsembleLinear(stacked))
         self.mlp = nn.Sequential(*layers)
         self.register_buffer("obs_mean", torch.zeros(obs_width))
         self.register_buffer("obs_var", torch.ones(obs_width))
         self.register_buffer("obs_count", torch.zeros((), dtype=torch.float64))
+
+    def _linear_layers(self, input_width: int) -> list[nn.Linear]:
+        widths = [input_width, *self.config.hidden_sizes, 1]
+        return [nn.Linear(n_in, n_out) for n_in, n_out in pairwise(widths)]
+
+    @property
+    def n_members(self) -> int:
+        """K, the number of ensemble members (1: a single model)."""
+        return self.config.ensemble_size
 
     def update_normalizer(self, observations: np.ndarray | torch.Tensor) -> None:
         """Fold ``[M, *obs_shape]`` observations into the running mean and variance."""
@@ -146,7 +189,13 @@ class RewardNet(nn.Module):
 
     def forward(self, obs: torch.Tensor, act: torch.Tensor, next_obs: torch.Tensor) -> torch.Tensor:
         """Per-transition rewards ``[N]`` (on `device`) for ``obs [N, ...]``, ``act [N, ...]``,
-        ``next_obs``, wherever those live."""
+        ``next_obs``, wherever those live: the members' mean."""
+        return self.member_rewards(obs, act, next_obs).mean(dim=0)
+
+    def member_rewards(
+        self, obs: torch.Tensor, act: torch.Tensor, next_obs: torch.Tensor
+    ) -> torch.Tensor:
+        """Per-transition rewards of each member, ``[K, N]``, in one batched forward pass."""
         obs, act, next_obs = (x.to(self.device) for x in (obs, act, next_obs))
         parts = {
             "obs": lambda: self._encode_obs(obs),
@@ -154,20 +203,32 @@ class RewardNet(nn.Module):
             "next_obs": lambda: self._encode_obs(next_obs),
         }
         features = torch.cat([parts[name]() for name in self.config.inputs], dim=1)
-        return self.mlp(features).squeeze(-1)
+        # A single model's [N, 1] and an ensemble's [K, N, 1] both become [K, N].
+        return self.mlp(features).reshape(self.n_members, -1)
 
     def batch_rewards(self, batch: TransitionBatch) -> torch.Tensor:
-        """Per-transition rewards ``[N]`` of a `TransitionBatch`."""
+        """Per-transition rewards ``[N]`` of a `TransitionBatch` (the members' mean)."""
         return self(batch.obs, batch.act, batch.next_obs)
+
+    def batch_member_rewards(self, batch: TransitionBatch) -> torch.Tensor:
+        """Per-transition rewards ``[K, N]`` of each member on a `TransitionBatch`."""
+        return self.member_rewards(batch.obs, batch.act, batch.next_obs)
 
 
 def segment_returns(rewards: torch.Tensor, batch: TransitionBatch) -> torch.Tensor:
-    """Sum per-transition ``rewards [N]`` into returns ``[n]`` of the batch's items."""
-    totals = rewards.new_zeros(len(batch.lengths))
-    return totals.index_add(0, batch.segment.to(rewards.device), rewards)
+    """Sum per-transition ``rewards [..., N]`` into returns ``[..., n]`` of the batch's items
+    (a leading member axis is kept)."""
+    totals = rewards.new_zeros((*rewards.shape[:-1], len(batch.lengths)))
+    return totals.index_add(-1, batch.segment.to(rewards.device), rewards)
 
 
 def fragment_returns(model: RewardNet, trajectories: Sequence[Trajectory]) -> torch.Tensor:
     """Learnt returns ``[n]`` of trajectories or sliced fragments, in one forward pass."""
     batch = TransitionBatch.from_trajectories(trajectories)
     return segment_returns(model.batch_rewards(batch), batch)
+
+
+def member_fragment_returns(model: RewardNet, trajectories: Sequence[Trajectory]) -> torch.Tensor:
+    """Each member's learnt returns ``[K, n]`` of trajectories or fragments, in one pass."""
+    batch = TransitionBatch.from_trajectories(trajectories)
+    return segment_returns(model.batch_member_rewards(batch), batch)

@@ -1,4 +1,9 @@
-"""TrainRewardModel (paper App. B.1): AdamW steps on independent batches until convergence."""
+"""TrainRewardModel (paper App. B.1): AdamW steps on independent batches until convergence.
+
+An ensemble is trained in the same steps: each member on its own bootstrap of the feedback
+(`trainer.dataset.Bootstrap`, drawn once per fit), all members in one forward pass; the loss
+watched by the stopping rule is the members' mean loss.
+"""
 
 from __future__ import annotations
 
@@ -13,7 +18,7 @@ import numpy as np
 import torch
 
 from trainer.config import RewardTrainingConfig
-from trainer.dataset import FeedbackDataset, batch_sizes, sample_batch
+from trainer.dataset import Bootstrap, FeedbackDataset, batch_sizes, sample_batch
 from trainer.interrupt import StopRequested
 from trainer.leopard_loss import LeopardLoss, LossFactory
 from trainer.reward_net import RewardNet
@@ -105,22 +110,33 @@ def gradient_steps(
     stop: threading.Event | None = None,
 ) -> Iterator[float]:
     """AdamW steps on fresh batches of ``dataset``, yielding each step's loss; the caller decides
-    when to stop. The observation normaliser is first updated with the full trajectories.
+    when to stop. The observation normaliser is first updated with the full trajectories; an
+    ensemble's members each draw their bootstrap of ``dataset``.
 
     Raises:
         StopRequested: before a step, once ``stop`` is set.
+        ValueError: an ensemble with a loss that cannot train members apart.
     """
     full = dataset.full_trajectories()
     if full:
         model.update_normalizer(np.concatenate([t.observations for t in full]))
     loss_fn = loss_factory(dataset, config)
+    bootstrap = None
+    if model.n_members > 1:
+        if not getattr(loss_fn, "trains_members", False):
+            raise ValueError(
+                f"{type(loss_fn).__name__} trains a single reward model; an ensemble "
+                f"(ensemble_size {model.n_members}) needs the LEOPARD loss"
+            )
+        bootstrap = Bootstrap.draw(dataset, model.n_members, rng)
     optimizer = optimizer or torch.optim.AdamW(
         model.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay
     )
     while True:
         if stop is not None and stop.is_set():
             raise StopRequested("stopped during reward-model training")
-        loss = loss_fn(model, sample_batch(dataset, config, rng))
+        batch = sample_batch(dataset, config, rng)
+        loss = loss_fn(model, batch if bootstrap is None else bootstrap.weigh(batch))
         optimizer.zero_grad()
         loss.backward()
         optimizer.step()

@@ -263,20 +263,35 @@ def rrpo_fragment_terms(
         how many orders each fragment has something below it (the normalisation of App. B.1.1).
     """
     _check_returns(returns)
-    groups = _as_groups(orders, len(returns))
+    terms, counts = rrpo_member_terms(returns[None], orders)
+    return terms[0], counts
+
+
+def rrpo_member_terms(
+    returns: torch.Tensor, orders: Sequence[PartialOrder] | Sequence[OrderGroup]
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """`rrpo_fragment_terms` of K ensemble members at once: ``returns [K, n]`` give
+    ``terms [K, n]``; ``counts [n]`` depend on the orders only."""
+    if returns.ndim != 2:
+        raise ValueError(f"member returns must be [K, n], got shape {list(returns.shape)}")
+    if not bool(torch.isfinite(returns).all()):
+        raise ValueError("returns contain NaN or infinite values")
+    n = returns.shape[1]
+    groups = _as_groups(orders, n)
     # Multiplying keeps the graph, so a loss with no relations still has a (zero) gradient.
     terms = returns * 0.0
     device = returns.device  # the orders are built on the CPU; the returns may be elsewhere
-    counts = torch.zeros(len(returns), dtype=torch.int64, device=device)
+    counts = torch.zeros(n, dtype=torch.int64, device=device)
     for group in groups:
         size = group.index.shape[1]
         index, below = group.index.to(device), group.below.to(device)
-        scaled = returns[index] * group.beta.to(device, returns.dtype)[:, None]  # [m, s]
+        beta = group.beta.to(device, returns.dtype)[:, None]
+        scaled = returns[:, index] * beta  # [K, m, s]
         choice_set = below | torch.eye(size, dtype=torch.bool, device=device)  # itself, below
-        scores = scaled[:, None, :].expand(-1, size, -1).masked_fill(~choice_set, -math.inf)
+        scores = scaled[:, :, None, :].expand(-1, -1, size, -1).masked_fill(~choice_set, -math.inf)
         has_below = below.any(dim=-1)  # [m, s]
         term = torch.where(has_below, torch.logsumexp(scores, dim=-1) - scaled, 0.0)
-        terms = terms.index_add(0, index.flatten(), term.flatten())
+        terms = terms.index_add(1, index.flatten(), term.flatten(1))
         counts.index_add_(0, index.flatten(), has_below.flatten().to(torch.int64))
     return terms, counts
 
