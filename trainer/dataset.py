@@ -144,7 +144,10 @@ class Bootstrap:
         """Multinomial resampling counts of every source, for ``members`` members."""
         counts = {}
         for name, size in dataset.source_sizes().items():
-            uniform = np.full(size, 1.0 / size) if size else np.zeros(0)
+            if size == 0:
+                counts[name] = np.zeros((members, 0))
+                continue
+            uniform = np.full(size, 1.0 / size)
             counts[name] = rng.multinomial(size, uniform, size=members).astype(np.float64)
         return cls(counts)
 

@@ -1,0 +1,166 @@
+"""The reward-model ensemble: batched members, bootstraps, and the mean as the agent's reward."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+import trainer.envs  # noqa: F401  (registers the leopard envs)
+from trainer.config import RewardNetConfig, RewardTrainingConfig
+from trainer.dataset import Bootstrap, FeedbackBatch, FeedbackDataset
+from trainer.envs.ref import EnvRef
+from trainer.leopard_loss import LeopardLoss
+from trainer.parts import seeded_vec_env
+from trainer.reward_net import EnsembleLinear, RewardNet, member_fragment_returns
+from trainer.reward_training import train_reward_model
+from trainer.reward_wrapper import LearntRewardVecEnv
+from trainer.rrpo import preference_orders, rrpo_fragment_terms, rrpo_member_terms, stack_orders
+from trainer.types import Fragment, Preference, Trajectory
+
+OBS = gym.spaces.Box(-np.inf, np.inf, (3,))
+ACT = gym.spaces.Box(-1.0, 1.0, (2,))
+CLIFF = "leopard/CliffWalking-v0"
+
+
+def _trajectory(rng: np.random.Generator, steps: int = 20) -> Trajectory:
+    observations = rng.normal(size=(steps + 1, 3)).astype(np.float32)
+    actions = rng.uniform(-1, 1, size=(steps, 2)).astype(np.float32)
+    return Trajectory(observations, actions, np.zeros(steps))
+
+
+def _preference_dataset(rng: np.random.Generator, n_prefs: int) -> FeedbackDataset:
+    agent = [_trajectory(rng) for _ in range(6)]
+    preferences = [
+        Preference(Fragment(int(rng.integers(6)), 0, 8), Fragment(int(rng.integers(6)), 8, 8), "a")
+        for _ in range(n_prefs)
+    ]
+    return FeedbackDataset(agent=tuple(agent), preferences=tuple(preferences))
+
+
+def _member(ensemble: RewardNet, k: int) -> RewardNet:
+    """A single model holding member ``k``'s weights."""
+    config = ensemble.config.model_copy(update={"ensemble_size": 1})
+    single = RewardNet(ensemble.observation_space, ensemble.action_space, config)
+    with torch.no_grad():
+        for mine, theirs in zip(single.mlp, ensemble.mlp, strict=True):
+            if isinstance(theirs, EnsembleLinear):
+                assert isinstance(mine, torch.nn.Linear)
+                mine.weight.copy_(theirs.weight[k])
+                mine.bias.copy_(theirs.bias[k])
+    return single
+
+
+def test_members_are_one_batched_layer_each_and_each_is_its_own_mlp() -> None:
+    ensemble = RewardNet(OBS, ACT, RewardNetConfig(ensemble_size=4, hidden_sizes=(16, 8)))
+    linear = [layer for layer in ensemble.mlp if isinstance(layer, EnsembleLinear)]
+    assert [tuple(layer.weight.shape) for layer in linear] == [(4, 16, 8), (4, 8, 16), (4, 1, 8)]
+    trajectories = [_trajectory(np.random.default_rng(i)) for i in range(3)]
+    with torch.no_grad():
+        members = member_fragment_returns(ensemble, trajectories)
+        for k in range(4):
+            alone = member_fragment_returns(_member(ensemble, k), trajectories)[0]
+            torch.testing.assert_close(members[k], alone)
+    assert not torch.allclose(members[0], members[1])  # initialised apart
+
+
+def test_a_single_member_draws_the_single_models_initial_weights() -> None:
+    torch.manual_seed(3)
+    single = RewardNet(OBS, ACT)
+    torch.manual_seed(3)
+    ensemble = RewardNet(OBS, ACT, RewardNetConfig(ensemble_size=3))
+    for layer, stacked in zip(single.mlp, ensemble.mlp, strict=True):
+        if isinstance(layer, torch.nn.Linear):
+            assert isinstance(stacked, EnsembleLinear)
+            torch.testing.assert_close(stacked.weight[0], layer.weight, rtol=0, atol=0)
+
+
+def test_the_agent_is_rewarded_with_the_members_mean() -> None:
+    """Members reward reaching cell c with c, 2c and 6c; the wrapper must pay 3c."""
+    config = RewardNetConfig(
+        ensemble_size=3, hidden_sizes=(), inputs=("next_obs",), normalize_observations=False
+    )
+    inner = seeded_vec_env(EnvRef(CLIFF), 3, 0)
+    model = RewardNet(inner.observation_space, inner.action_space, config)
+    (layer,) = model.mlp
+    assert isinstance(layer, EnsembleLinear)
+    with torch.no_grad():
+        cells = torch.arange(48, dtype=torch.float32)
+        layer.weight.copy_(torch.stack([s * cells for s in (1.0, 2.0, 6.0)])[:, None, :])
+        layer.bias.zero_()
+    venv = LearntRewardVecEnv(inner, model)
+    venv.reset()
+    _, rewards, _, _ = venv.step(np.array([0, 1, 3]))
+    # up from 36 -> 24; right from 36 -> the cliff, back to 36; left into the wall -> 36
+    np.testing.assert_array_equal(rewards, [3 * 24.0, 3 * 36.0, 3 * 36.0])
+
+
+def test_bootstraps_resample_each_source_to_its_size_and_differ_between_members() -> None:
+    dataset = _preference_dataset(np.random.default_rng(0), n_prefs=40)
+    bootstrap = Bootstrap.draw(dataset, 5, np.random.default_rng(1))
+    counts = bootstrap.counts["preferences"]
+    assert counts.shape == (5, 40) and (counts.sum(axis=1) == 40).all()
+    assert bootstrap.counts["agent"].shape == (5, 6)
+    assert len({tuple(row) for row in counts}) == 5
+    assert (counts == 0).any(axis=1).all()  # every member leaves some preferences out
+
+
+def test_a_members_loss_is_the_single_models_loss_on_its_resample() -> None:
+    rng = np.random.default_rng(2)
+    dataset = _preference_dataset(rng, n_prefs=3)
+    ensemble = RewardNet(OBS, ACT, RewardNetConfig(ensemble_size=2))
+    config = RewardTrainingConfig()
+    everything = np.arange(3, dtype=np.int64)
+    empty = np.zeros(0, dtype=np.int64)
+    multiplicity = {"positive": np.zeros((2, 0)), "negative": np.zeros((2, 0))}
+    multiplicity |= {"agent": np.ones((2, 6))}
+    multiplicity |= {"preferences": np.array([[2.0, 1.0, 0.0], [0.0, 0.0, 3.0]])}
+    batch = FeedbackBatch(empty, empty, np.arange(6), everything, member_weights=multiplicity)
+    per_member = LeopardLoss(dataset, config)
+    both = per_member(ensemble, batch)
+    alone = []
+    for k, picks in enumerate(([0, 0, 1], [2, 2, 2])):
+        resample = FeedbackDataset(
+            agent=dataset.agent, preferences=tuple(dataset.preferences[i] for i in picks)
+        )
+        plain = FeedbackBatch(empty, empty, np.arange(6), everything)
+        alone.append(LeopardLoss(resample, config)(_member(ensemble, k), plain))
+    torch.testing.assert_close(both, torch.stack(alone).mean())
+
+
+def test_members_started_alike_end_apart_on_their_bootstraps() -> None:
+    dataset = _preference_dataset(np.random.default_rng(4), n_prefs=60)
+    ensemble = RewardNet(OBS, ACT, RewardNetConfig(ensemble_size=2))
+    with torch.no_grad():
+        for layer in ensemble.mlp:
+            if isinstance(layer, EnsembleLinear):
+                layer.weight[1] = layer.weight[0]
+                layer.bias[1] = layer.bias[0]
+    config = RewardTrainingConfig(convergence_window=8)
+    result = train_reward_model(ensemble, dataset, rng=np.random.default_rng(5), config=config)
+    assert result.steps > 0
+    with torch.no_grad():
+        returns = member_fragment_returns(ensemble, list(dataset.agent))
+    assert float((returns[0] - returns[1]).abs().max()) > 1e-3
+
+
+def test_member_terms_are_each_members_rrpo_terms() -> None:
+    returns = torch.tensor([[0.0, 1.0, 3.0, -2.0], [2.0, -1.0, 0.5, 0.5]])
+    orders = stack_orders(preference_orders([(0, 1), (3, 2), (1, 2)]), 4)
+    terms, counts = rrpo_member_terms(returns, orders)
+    for k in range(2):
+        alone, alone_counts = rrpo_fragment_terms(returns[k], orders)
+        torch.testing.assert_close(terms[k], alone)
+        assert counts.tolist() == alone_counts.tolist()
+
+
+def test_baseline_losses_refuse_an_ensemble() -> None:
+    from trainer.baselines.bradley_terry import BradleyTerryLoss
+
+    dataset = _preference_dataset(np.random.default_rng(6), n_prefs=4)
+    ensemble = RewardNet(OBS, ACT, RewardNetConfig(ensemble_size=2))
+    with pytest.raises(ValueError, match="needs the LEOPARD loss"):
+        train_reward_model(
+            ensemble, dataset, rng=np.random.default_rng(0), loss_factory=BradleyTerryLoss
+        )
