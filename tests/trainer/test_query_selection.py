@@ -93,7 +93,8 @@ def test_disagreement_asks_the_candidates_whose_member_probabilities_vary_most()
     variance = {c: ((_sigmoid(_gap(c)) - _sigmoid(-_gap(c))) / 2) ** 2 for c in candidates}
     wanted = sorted(candidates, key=lambda c: -variance[c])[:5]
     assert selection.pairs == wanted
-    np.testing.assert_allclose(selection.scores, [variance[c] for c in wanted], rtol=1e-6)
+    assert selection.scores is not None
+    assert selection.scores.tolist() == pytest.approx([variance[c] for c in wanted], rel=1e-6)
     assert selection.cut == pytest.approx(min(variance[c] for c in wanted), rel=1e-6)
     mean_variance = np.mean(list(variance.values()))
     assert selection.disagreement == pytest.approx(mean_variance, rel=1e-6)
