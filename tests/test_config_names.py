@@ -33,6 +33,8 @@ SAMPLES: dict[str, Any] = {
     "queries_per_iteration": 5,
     "fragment_length": 8,
     "newest_fraction": 0.25,
+    "query_selection": "entropy",
+    "candidate_factor": 3,
     "n_envs": 2,
     "device": "cpu:0",
     "wait_mode": "schedule",

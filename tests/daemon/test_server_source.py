@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+from collections.abc import Sequence
 
 import numpy as np
 import pytest
@@ -17,6 +18,7 @@ from trainer.daemon.server_source import ServerFeedback, ServerFeedbackSource
 from trainer.daemon.status import RunStatus, StatusReporter
 from trainer.envs import array_spec
 from trainer.envs.ref import EnvRef
+from trainer.query_selection import Pair, QuerySelection
 from trainer.types import Fragment, Trajectory
 
 ENV = "leopard/CliffWalking-v0"
@@ -199,3 +201,56 @@ def test_answers_outside_the_pool_are_listed_but_not_trained_on() -> None:
         {"answer_id": 1, "query_id": 1, "better": [11, 2, 4], "worse": [10, 0, 4]}
     ]
     assert (summary["foreign"], summary["skipped"], summary["equal"]) == ([2], [3], [])
+
+
+def test_scored_queries_carry_their_scores_and_stale_ones_are_withdrawn(
+    module_server: ServerProcess,
+) -> None:
+    """Iteration 1 asks two pairs scored 0.9 and 0.2; by iteration 2 the newest model scores
+    them 0.7 and 0.3, and this iteration's cut is 0.5: the first stays open with its new
+    priority, the second is withdrawn before anyone answers it."""
+    connection_ = connection(module_server, "scored")
+    pool = [walk(5), walk(6), walk(7)]
+    ids = connection_.upload_trajectories(pool, iteration=0)
+    iteration = 1
+    latest: list[QuerySelection] = []
+    newest_scores = {0: 0.7, 1: 0.3, 2: 0.8, 3: 0.6}  # by fragment a's start
+
+    def rescore(trajectories: Sequence[Trajectory], pairs: Sequence[Pair]) -> list[float]:
+        assert len(trajectories) == len(pool)
+        return [newest_scores[a.start] for a, _ in pairs]
+
+    source = ServerFeedbackSource(
+        connection_,
+        ledger=FeedbackLedger(),
+        delivered=0,
+        trajectory_ids=lambda: ids,
+        iteration=lambda: iteration,
+        wait=WaitPolicy(mode="schedule", interval_seconds=0, poll_seconds=0.05),
+        status=StatusReporter(lambda status: None, show_bar=False),
+        selection=lambda: latest[-1],
+        scorer=rescore,
+    )
+
+    def ask(pairs: list[Pair], scores: list[float]) -> None:
+        latest.append(
+            QuerySelection("disagreement", pairs, scores=np.array(scores), cut=min(scores))
+        )
+        assert source.preferences(pool, pairs) == []  # nobody answers
+
+    first = [(Fragment(0, 0, 4), Fragment(1, 0, 4)), (Fragment(1, 1, 4), Fragment(2, 0, 4))]
+    ask(first, [0.9, 0.2])
+    client = connection_.client
+    opened = client.list_queries(connection_.env, run="scored")
+    assert [q.priority for q in opened] == [0.9, 0.2]
+    iteration = 2
+    ask(
+        [(Fragment(2, 2, 4), Fragment(0, 5, 4)), (Fragment(0, 3, 4), Fragment(2, 5, 4))], [0.8, 0.5]
+    )
+    still_open = {q.id: q.priority for q in client.list_queries(connection_.env, run="scored")}
+    assert opened[1].id not in still_open and source.withdrawn == 1
+    assert still_open[opened[0].id] == 0.7
+    assert sorted(still_open.values(), reverse=True) == [0.8, 0.7, 0.5]
+    labeller = module_server.client(module_server.token("labeller"))
+    lease = labeller.lease_query(env=connection_.env)
+    assert lease is not None and lease.fragment_a.start == 2  # the highest score first

@@ -61,6 +61,8 @@ SETTING_FLAGS = (
     "queries_per_iteration",
     "fragment_length",
     "newest_fraction",
+    "query_selection",
+    "candidate_factor",
     "n_envs",
     "device",
     "wait_mode",
@@ -81,6 +83,14 @@ def add_setting_flags(parser: argparse.ArgumentParser) -> None:
     settings.add_argument("--queries-per-iteration", type=int)
     settings.add_argument("--fragment-length", type=int)
     settings.add_argument("--newest-fraction", type=float, help="bias of queries to new rollouts")
+    settings.add_argument(
+        "--query-selection",
+        choices=("newest", "uniform", "disagreement", "entropy"),
+        help="which pairs are asked (disagreement needs [reward_model] ensemble_size >= 2)",
+    )
+    settings.add_argument(
+        "--candidate-factor", type=int, help="candidates scored per query asked (scored selection)"
+    )
     settings.add_argument("--n-envs", type=int, help="parallel environments")
     settings.add_argument("--device", help="torch device of the reward model and agent")
     settings.add_argument("--wait-mode", choices=("answers", "schedule"), help="[wait] mode")

@@ -40,6 +40,7 @@ from trainer.interrupt import StopRequested
 from trainer.loop import LeopardLoop, LoopEvent
 from trainer.loop_state import LoopState
 from trainer.parts import build_loop_parts, load_loop_parts
+from trainer.query_selection import SCORED
 
 logger = logging.getLogger("leopard.trainer")
 
@@ -115,6 +116,12 @@ class TrainerDaemon:
             iteration=lambda: self.loop.iteration,
             wait=config.wait,
             status=status,
+            selection=lambda: self.loop.query_selection,
+            scorer=(
+                (lambda pool, pairs: self.loop.score_pairs(pool, pairs))
+                if config.query_selection in SCORED
+                else None
+            ),
         )
         parts = (
             build_loop_parts(env, config)
@@ -194,6 +201,8 @@ class TrainerDaemon:
             "true_return_mean": mean_return if np.isfinite(mean_return) else None,
             "episodes": len(report.agent_returns),
         }
+        if report.query_disagreement is not None:
+            record["query_disagreement"] = report.query_disagreement
         record |= {f"feedback_{name}": count for name, count in report.feedback_counts.items()}
         scalars = {k: float(v) for k, v in record.items() if isinstance(v, int | float)}
         self.status.record(record, scalars=scalars, step=report.iteration)
@@ -250,10 +259,11 @@ class TrainerDaemon:
             )
         settings = _resume_settings(self.env, self.config)
         for name, value in settings.items():
-            if checkpoint.meta.get(name) != value:
+            stored = checkpoint.meta.get(name, _RESUME_DEFAULTS.get(name))
+            if stored != value:
                 raise StartupError(
                     f"run '{self.run}' in {self.run_dir} was started with {name}="
-                    f"{checkpoint.meta.get(name)!r}, not {value!r}; resume it with the same "
+                    f"{stored!r}, not {value!r}; resume it with the same "
                     "setting or pick another --run"
                 )
 
@@ -271,14 +281,26 @@ class TrainerDaemon:
         self._upload_new()
 
 
+# Resume settings added later: a checkpoint without one was written with its default.
+_RESUME_DEFAULTS: dict[str, Any] = {
+    "query_selection": "newest",
+    "candidate_factor": 8,
+    "ensemble_size": 1,
+}
+
+
 def _resume_settings(env: EnvRef, config: TrainerConfig) -> dict[str, Any]:
     """Settings a resumed run must share with its checkpoint: with others, replaying an
-    iteration would send different content under the same idempotency keys."""
+    iteration would send different content under the same idempotency keys (or, for the
+    ensemble size, load weights of another shape)."""
     return {
         "env": env.to_dict(),
         "queries_per_iteration": config.queries_per_iteration,
         "fragment_length": config.fragment_length,
         "newest_fraction": config.newest_fraction,
+        "query_selection": config.query_selection,
+        "candidate_factor": config.candidate_factor,
+        "ensemble_size": config.reward_model.ensemble_size,
     }
 
 

@@ -1,5 +1,11 @@
 """The daemon's side of the feedback server: uploads, queries, the feed, waiting for people.
 
+With a scored query selection (``disagreement``, ``entropy``) each query's priority is its
+score, so labellers see the most informative pairs first; before an iteration's queries go
+out, the run's open queries are re-scored with the newest reward model, and those it would no
+longer ask (scored below this iteration's cut) are withdrawn before anyone answers them.
+Otherwise newer iterations get higher priority, as before.
+
 Every call goes through `call_with_retry`, so the server may restart at any moment; every
 creating call carries an idempotency key from `trainer.daemon.keys`, so repeating it after a
 crash or a lost reply never creates a second object.
@@ -17,17 +23,20 @@ from typing import Any, TypeVar
 import numpy as np
 
 from server.client import LeopardClient
+from server.schemas import FragmentRef, QueryPublic
 from trainer.daemon.config import WaitPolicy
 from trainer.daemon.keys import idempotency_key
 from trainer.daemon.ledger import FeedbackLedger, StoredPreference
 from trainer.daemon.retry import RetryPolicy, call_with_retry
 from trainer.daemon.status import StatusReporter
 from trainer.interrupt import StopRequested
+from trainer.query_selection import Pair, QuerySelection
 from trainer.types import DemonstrationSet, Fragment, Polarity, Preference, Ranking, Trajectory
 
 T = TypeVar("T")
 FragmentOnServer = tuple[int, int, int]  # (trajectory id, start, length)
 Progress = Callable[[float, str], None]
+PairScorer = Callable[[Sequence[Trajectory], Sequence[Pair]], Sequence[float]]
 
 logger = logging.getLogger(__name__)
 
@@ -90,16 +99,24 @@ class ServerFeedback:
         ]
 
     def create_queries(
-        self, pairs: Sequence[tuple[FragmentOnServer, FragmentOnServer]], *, iteration: int
+        self,
+        pairs: Sequence[tuple[FragmentOnServer, FragmentOnServer]],
+        *,
+        iteration: int,
+        priorities: Sequence[float] | None = None,
     ) -> list[int]:
-        """Create one iteration's queries; newer iterations get higher priority."""
+        """Create one iteration's queries with the given priorities (default: the iteration
+        number, so newer iterations come first)."""
+        if priorities is not None and len(priorities) != len(pairs):
+            raise ValueError(f"{len(priorities)} priorities for {len(pairs)} queries")
 
         def create(index: int, a: FragmentOnServer, b: FragmentOnServer) -> int:
+            priority = float(iteration) if priorities is None else float(priorities[index])
             public = self.client.create_query(
                 self.env,
                 a,
                 b,
-                priority=float(iteration),
+                priority=priority,
                 idempotency_key=idempotency_key(self.run, iteration, "query", index),
             )
             return public.id
@@ -108,6 +125,26 @@ class ServerFeedback:
             self.call("query creation", functools.partial(create, index, a, b))
             for index, (a, b) in enumerate(pairs)
         ]
+
+    def open_queries(self) -> list[QueryPublic]:
+        """Every open query of this run, oldest first."""
+        found: list[QueryPublic] = []
+        while True:
+            after = found[-1].id if found else 0
+            request = functools.partial(
+                self.client.list_queries, self.env, run=self.run, after=after, limit=FEED_PAGE
+            )
+            page = self.call("query listing", request)
+            found += page
+            if len(page) < FEED_PAGE:
+                return found
+
+    def update_queries(self, priorities: dict[int, float], withdraw: Sequence[int]) -> None:
+        """Re-score and withdraw open queries (repeating it changes nothing more)."""
+        request = functools.partial(
+            self.client.update_queries, priorities=priorities, withdraw=list(withdraw)
+        )
+        self.call("query update", request)
 
     def pull(self, ledger: FeedbackLedger) -> int:
         """Fold everything the feed holds beyond the ledger's cursor into it.
@@ -192,6 +229,10 @@ class ServerFeedbackSource:
         iteration: returns the loop's current iteration (for idempotency keys).
         wait: when to stop waiting for answers.
         status: where the waiting is reported.
+        selection: returns the loop's latest `QuerySelection` (its scores become the
+            queries' priorities); None, or a selection without scores: priority by iteration.
+        scorer: re-scores pairs of fragments of the pool with the newest reward model, for
+            withdrawing the open queries it would no longer ask.
     """
 
     def __init__(
@@ -204,6 +245,8 @@ class ServerFeedbackSource:
         iteration: Callable[[], int],
         wait: WaitPolicy,
         status: StatusReporter,
+        selection: Callable[[], QuerySelection | None] = lambda: None,
+        scorer: PairScorer | None = None,
     ) -> None:
         self.server = server
         self.ledger = ledger
@@ -212,6 +255,9 @@ class ServerFeedbackSource:
         self.iteration = iteration
         self.wait = wait
         self.status = status
+        self.selection = selection
+        self.scorer = scorer
+        self.withdrawn = 0  # queries withdrawn by this process, for the log
         self._pulled = False
         self._demo_ids: dict[Polarity, list[int]] = {"positive": [], "negative": []}
 
@@ -225,7 +271,12 @@ class ServerFeedbackSource:
         iteration = self.iteration()
         self.status.phase("creating_queries", iteration=iteration)
         refs = [(_on_server(a, ids), _on_server(b, ids)) for a, b in pairs]
-        self.server.create_queries(refs, iteration=iteration)
+        selection = self.selection()
+        scores = None if selection is None else selection.scores
+        if scores is not None and selection is not None and selection.cut is not None:
+            self._rescore_open(trajectories, ids, selection.cut)
+        priorities = None if scores is None else [float(s) for s in scores]
+        self.server.create_queries(refs, iteration=iteration, priorities=priorities)
         self.status.phase("waiting_for_feedback", iteration=iteration)
         self.server.wait_for_feedback(
             self.ledger,
@@ -239,6 +290,35 @@ class ServerFeedbackSource:
         self.delivered = len(self.ledger.preferences)
         index_of = {trajectory_id: i for i, trajectory_id in enumerate(ids)}
         return [p for p in (_to_preference(a, index_of) for a in fresh) if p is not None]
+
+    def _rescore_open(
+        self, trajectories: Sequence[Trajectory], ids: Sequence[int], cut: float
+    ) -> None:
+        """Give the run's open queries the newest model's scores as priorities, and withdraw
+        those scored below ``cut`` (the newest model would not ask them now)."""
+        if self.scorer is None:
+            return
+        index_of = {trajectory_id: i for i, trajectory_id in enumerate(ids)}
+        queries = [
+            q
+            for q in self.server.open_queries()
+            if q.fragment_a.trajectory_id in index_of and q.fragment_b.trajectory_id in index_of
+        ]
+        if not queries:
+            return
+        pairs = [
+            (_in_pool(q.fragment_a, index_of), _in_pool(q.fragment_b, index_of)) for q in queries
+        ]
+        scores = self.scorer(trajectories, pairs)
+        keep = {q.id: float(s) for q, s in zip(queries, scores, strict=True) if s >= cut}
+        withdraw = [q.id for q, s in zip(queries, scores, strict=True) if s < cut]
+        self.server.update_queries(keep, withdraw)
+        self.withdrawn += len(withdraw)
+        logger.info(
+            "re-scored %d open queries, withdrew %d the newest model no longer finds informative",
+            len(keep),
+            len(withdraw),
+        )
 
     def demonstrations(self) -> DemonstrationSet:
         """Demonstrations and rankings as of the latest pull (pulling if none this round)."""
@@ -300,6 +380,10 @@ class ServerFeedbackSource:
 
 def _on_server(fragment: Fragment, ids: Sequence[int]) -> FragmentOnServer:
     return (ids[fragment.trajectory_index], fragment.start, fragment.length)
+
+
+def _in_pool(fragment: FragmentRef, index_of: dict[int, int]) -> Fragment:
+    return Fragment(index_of[fragment.trajectory_id], fragment.start, fragment.length)
 
 
 def _to_preference(answer: StoredPreference, index_of: dict[int, int]) -> Preference | None:
