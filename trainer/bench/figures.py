@@ -18,7 +18,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from trainer.bench.methods import EPOCH_SETTINGS, METHODS
-from trainer.bench.report import MIX_METHODS, REFERENCE_METHOD, Summary
+from trainer.bench.report import ACTIVE_QUERY_METHODS, MIX_METHODS, REFERENCE_METHOD, Summary
 
 SMOOTHING = 1  # half-width, in iterations, of the centred moving average
 
@@ -47,6 +47,7 @@ GROUPS: tuple[tuple[str, str, tuple[str, ...], bool], ...] = (
         True,
     ),
     ("mix", "LEOPARD with each feedback mix", MIX_METHODS, False),
+    ("active_queries", "Query selection with a reward-model ensemble", ACTIVE_QUERY_METHODS, False),
     ("prefs", "Preferences only: LEOPARD vs RLHF", ("leopard-prefs", "rlhf"), False),
     (
         "deepirl_rlhf_epochs",

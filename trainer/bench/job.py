@@ -30,7 +30,7 @@ from trainer.bench.presets import bench_reward_training
 from trainer.bench.provenance import provenance
 from trainer.bench.reference import run_true_reward_job
 from trainer.bench.runner import Job
-from trainer.config import LoopConfig, RewardTrainingConfig
+from trainer.config import LoopConfig, RewardNetConfig, RewardTrainingConfig
 from trainer.dataset import FeedbackDataset, restrict_ranking
 from trainer.demos import DemoConfig, load_or_generate_pool, rank_by_return
 from trainer.leopard_loss import LeopardLoss, LossFactory
@@ -130,6 +130,7 @@ def _iteration_stats(report: IterationReport) -> dict[str, Any]:
         "final_loss": training.losses[-1] if training.losses else None,
         "episodes": len(report.agent_returns),
         "feedback": report.feedback_counts,
+        "query_disagreement": report.query_disagreement,
     }
 
 
@@ -137,14 +138,16 @@ def loop_config(
     job: Job, amounts: FeedbackAmounts, reward_training: RewardTrainingConfig
 ) -> LoopConfig:
     """The loop settings of a job: its budget under the same names, its method's amounts."""
-    budget = job.budget
+    budget, method = job.budget, get_method(job.method)
     return LoopConfig(
         seed=job.seed,
         iterations=budget.iterations,
         rollout_steps=budget.rollout_steps,
         queries_per_iteration=amounts.n_prefs // budget.iterations,
         fragment_length=budget.fragment_length,
+        query_selection=method.query_selection,
         device=job.device,
+        reward_model=RewardNetConfig(ensemble_size=method.ensemble_size),
         reward_training=reward_training,
     )
 

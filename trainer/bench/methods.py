@@ -6,6 +6,11 @@ on a single feedback type; a method using several types gets an equal share of e
 (50/50 for two types, a third each for three). Negative demonstrations share the positive
 maximum, which the paper does not state separately.
 
+Not the paper's either: the active-query rows (issue 22), ``leopard-prefs-<strategy>`` and
+``leopard-prefs-pos-<strategy>``, train an ensemble of `ACTIVE_ENSEMBLE` members and ask the
+queries that the strategy picks (`trainer.query_selection`); all of them use the same ensemble,
+so within the group only the query selection differs (``leopard-prefs`` is the single model).
+
 One row is not a method of the paper: ``true-reward`` trains the same agent on the env's own
 reward with no feedback (`trainer.bench.reference`), the reference the others are read against.
 """
@@ -15,6 +20,8 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal
+
+from trainer.config import QueryStrategy
 
 # "true-reward": no reward model at all, the agent learns from the env's reward.
 LossFamily = Literal["leopard", "rlhf", "deepirl", "deepirl-rlhf", "ailp", "true-reward"]
@@ -65,6 +72,8 @@ class Method:
         label: how the tables name it.
         reward_training: reward-training settings this method changes (over the env's and the
             sweep's), e.g. a remedy for imperfect demonstrations.
+        query_selection: the loop's ``query_selection`` (which pairs are asked).
+        ensemble_size: the reward model's ``ensemble_size`` (members).
     """
 
     name: str
@@ -73,6 +82,8 @@ class Method:
     epochs: int | None
     label: str
     reward_training: Mapping[str, Any] = field(default_factory=dict)
+    query_selection: QueryStrategy = "newest"
+    ensemble_size: int = 1
 
     def __post_init__(self) -> None:
         if self.epochs is not None and self.epochs < 1:
@@ -115,6 +126,8 @@ class Method:
 
 
 EARLY: Mapping[str, Any] = {"agent_below_positives_until": 1}
+ACTIVE_ENSEMBLE = 5  # members of the active-query rows' reward model
+ACTIVE_STRATEGIES: tuple[QueryStrategy, ...] = ("newest", "uniform", "disagreement", "entropy")
 
 NO_FEEDBACK = FeedbackMix()
 PREFS = FeedbackMix(preferences=True)
@@ -155,6 +168,22 @@ def _registry() -> dict[str, Method]:
         ),
         Method("true-reward", "true-reward", NO_FEEDBACK, None, "RL on the true reward"),
     ]
+    for strategy in ACTIVE_STRATEGIES:
+        for stem, mix, feedback in (
+            ("prefs", PREFS, "Preferences"),
+            ("prefs-pos", PREFS_POS, "Preferences and positive demos"),
+        ):
+            methods.append(
+                Method(
+                    f"leopard-{stem}-{strategy}",
+                    "leopard",
+                    mix,
+                    None,
+                    f"{feedback}, ensemble of {ACTIVE_ENSEMBLE}, {strategy} queries (ours)",
+                    query_selection=strategy,
+                    ensemble_size=ACTIVE_ENSEMBLE,
+                )
+            )
     for epochs in EPOCH_SETTINGS:
         methods += [
             Method(f"deepirl-e{epochs}", "deepirl", POS, epochs, "DeepIRL"),

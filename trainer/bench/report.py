@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from trainer.bench.methods import EPOCH_SETTINGS, METHODS
+from trainer.bench.methods import ACTIVE_STRATEGIES, EPOCH_SETTINGS, METHODS
 
 OUTLIER_ENVS = frozenset({"leopard/CliffWalking-v0"})
 OUTLIER_THRESHOLD = -3000.0
@@ -58,6 +58,12 @@ MIX_METHODS: tuple[str, ...] = (
     "leopard-prefs-pos",
     "leopard-pos-neg",
     "leopard-all",
+)
+# Not in the paper (issue 22): query selection with an ensemble, beside the single model.
+ACTIVE_QUERY_METHODS: tuple[str, ...] = tuple(
+    f"leopard-{stem}{suffix}"
+    for stem in ("prefs", "prefs-pos")
+    for suffix in ("", *(f"-{s}" for s in ACTIVE_STRATEGIES))
 )
 
 
@@ -262,6 +268,9 @@ def table_markdown(summaries: Mapping[tuple[str, str], Summary]) -> str:
     mix = _section_table(MIX_METHODS, envs, summaries, with_epochs=False)
     if mix:
         out += ["## LEOPARD with each feedback mix (paper Table 3)", "", *mix, ""]
+    active = _section_table(ACTIVE_QUERY_METHODS, envs, summaries, with_epochs=False)
+    if active:
+        out += ["## Active query selection with a reward-model ensemble (ours)", "", *active, ""]
     outliers = _outlier_table(envs, summaries)
     if outliers:
         out += ["## Outliers (paper Table 4)", "", *outliers]
