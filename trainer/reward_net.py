@@ -107,6 +107,8 @@ class RewardNet(nn.Module):
         config: architecture and inputs.
     """
 
+    # Evaluate each distinct (s, a, s') once when both spaces are Discrete; see `__init__`.
+    distinct_transitions: bool
     # Buffers (saved with the weights): running observation statistics.
     obs_mean: torch.Tensor
     obs_var: torch.Tensor
@@ -135,6 +137,11 @@ class RewardNet(nn.Module):
             stacked = [member[depth] for member in members]
             layers.append(first if len(members) == 1 else EnsembleLinear(stacked))
         self.mlp = nn.Sequential(*layers)
+        # CliffWalking batches of ten thousand transitions hold a few hundred distinct ones,
+        # so an ensemble evaluates each once: K members then cost about what one does. A
+        # single model keeps the dense pass, so its results stay bit for bit those of earlier
+        # versions (the same sums in another order differ in the last bits).
+        self.distinct_transitions = self.n_members > 1
         self.register_buffer("obs_mean", torch.zeros(obs_width))
         self.register_buffer("obs_var", torch.ones(obs_width))
         self.register_buffer("obs_count", torch.zeros((), dtype=torch.float64))
@@ -195,8 +202,40 @@ class RewardNet(nn.Module):
     def member_rewards(
         self, obs: torch.Tensor, act: torch.Tensor, next_obs: torch.Tensor
     ) -> torch.Tensor:
-        """Per-transition rewards of each member, ``[K, N]``, in one batched forward pass."""
+        """Per-transition rewards of each member, ``[K, N]``, in one batched forward pass.
+
+        With `distinct_transitions` (Discrete observations and actions only) each distinct
+        transition is evaluated once and the rewards are gathered back.
+        """
         obs, act, next_obs = (x.to(self.device) for x in (obs, act, next_obs))
+        if self.distinct_transitions and self._discrete:
+            codes = (obs.long() * self._n_act + act.long()) * self._n_obs + next_obs.long()
+            distinct, inverse = torch.unique(codes, return_inverse=True)
+            obs_d, rest = (
+                distinct // (self._n_act * self._n_obs),
+                distinct % (self._n_act * self._n_obs),
+            )
+            act_d, next_d = rest // self._n_obs, rest % self._n_obs
+            return self._dense_member_rewards(obs_d, act_d, next_d)[:, inverse]
+        return self._dense_member_rewards(obs, act, next_obs)
+
+    @property
+    def _discrete(self) -> bool:
+        return isinstance(self.observation_space, gym.spaces.Discrete) and isinstance(
+            self.action_space, gym.spaces.Discrete
+        )
+
+    @property
+    def _n_obs(self) -> int:
+        return _space_width(self.observation_space)
+
+    @property
+    def _n_act(self) -> int:
+        return _space_width(self.action_space)
+
+    def _dense_member_rewards(
+        self, obs: torch.Tensor, act: torch.Tensor, next_obs: torch.Tensor
+    ) -> torch.Tensor:
         parts = {
             "obs": lambda: self._encode_obs(obs),
             "act": lambda: self._encode_act(act),

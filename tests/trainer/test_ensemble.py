@@ -164,3 +164,22 @@ def test_baseline_losses_refuse_an_ensemble() -> None:
         train_reward_model(
             ensemble, dataset, rng=np.random.default_rng(0), loss_factory=BradleyTerryLoss
         )
+
+
+def test_distinct_transitions_give_the_dense_rewards_and_gradients() -> None:
+    venv = seeded_vec_env(EnvRef(CLIFF), 1, 0)
+    model = RewardNet(venv.observation_space, venv.action_space, RewardNetConfig(ensemble_size=3))
+    assert model.distinct_transitions
+    rng = np.random.default_rng(0)
+    obs, act = torch.as_tensor(rng.integers(0, 48, 500)), torch.as_tensor(rng.integers(0, 4, 500))
+    next_obs = torch.as_tensor(rng.integers(0, 48, 500))
+    distinct = model.member_rewards(obs, act, next_obs)
+    (distinct**2).sum().backward()
+    grads = [p.grad.clone() for p in model.parameters() if p.grad is not None]
+    model.zero_grad()
+    model.distinct_transitions = False
+    dense = model.member_rewards(obs, act, next_obs)
+    (dense**2).sum().backward()
+    torch.testing.assert_close(distinct, dense)
+    for got, want in zip(grads, [p.grad for p in model.parameters()], strict=True):
+        torch.testing.assert_close(got, want)
