@@ -25,6 +25,7 @@ PLOTS = (
     ("return", "Ground-truth return per iteration"),
 )
 COLOURS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e")
+DISAGREEMENT_TITLE = "Ensemble disagreement over the candidate queries, per iteration"
 
 
 def series_per_iteration(
@@ -52,6 +53,15 @@ def series_per_iteration(
         for name, per_name in sorted(values.items())
     }
     return x, series
+
+
+def disagreement_per_iteration(
+    records: Sequence[Mapping[str, Any]],
+) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """The reward ensemble's mean disagreement over each iteration's candidate queries (the
+    trainer's ``query_disagreement``; none for a single model), as `series_per_iteration`."""
+    x, series = series_per_iteration(records, "query_disagreement")
+    return x, {name: values for name, values in series.items() if name == "query_disagreement"}
 
 
 def labeller_bars(stats: LabellerStatsPublic, *, width: int = 30) -> str:
@@ -135,6 +145,7 @@ class TrainingView:
         for word, title in PLOTS:
             x, series = series_per_iteration(run.metrics, word)
             self._plot(word, title, x, series)
+        self._plot("disagreement", DISAGREEMENT_TITLE, *disagreement_per_iteration(run.metrics))
 
     def _plot(self, word: str, title: str, x: np.ndarray, series: dict[str, np.ndarray]) -> None:
         names = tuple(series)

@@ -6,7 +6,7 @@ import numpy as np
 
 from server.schemas import LabellerStats, LabellerStatsPublic
 from webui.demos_view import choices_from_tiers, tiers_from_choices
-from webui.training_view import labeller_bars, series_per_iteration
+from webui.training_view import disagreement_per_iteration, labeller_bars, series_per_iteration
 
 
 def test_series_take_the_last_record_of_each_iteration_and_leave_gaps_as_nan() -> None:
@@ -61,3 +61,16 @@ def test_tiers_round_trip_through_the_dropdown_choices() -> None:
         7: "1",
         9: "unranked",
     }
+
+
+def test_the_disagreement_plot_takes_the_trainers_query_disagreement_only() -> None:
+    records: list[dict[str, object]] = [
+        {"iteration": 1, "query_disagreement": 0.04, "reward_loss_last": 0.3},
+        {"iteration": 1, "reward_step": 3, "reward_loss": 0.2},
+        {"iteration": 2, "query_disagreement": 0.01, "true_return_mean": -250.0},
+    ]
+    x, series = disagreement_per_iteration(records)
+    assert x.tolist() == [1.0, 2.0]
+    assert list(series) == ["query_disagreement"]
+    assert series["query_disagreement"].tolist() == [0.04, 0.01]
+    assert disagreement_per_iteration(records[1:2])[1] == {}  # a single model: no plot
