@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import threading
+from collections.abc import Sequence
 
 import numpy as np
 import pytest
 
-from server.client import LeopardClient
+from server.client import LeopardAPIError, LeopardClient
 from server.schemas import Choice
 from tests.support.server_process import ServerProcess
 from trainer.daemon.config import WaitPolicy
@@ -17,6 +18,7 @@ from trainer.daemon.server_source import ServerFeedback, ServerFeedbackSource
 from trainer.daemon.status import RunStatus, StatusReporter
 from trainer.envs import array_spec
 from trainer.envs.ref import EnvRef
+from trainer.query_selection import Pair, QuerySelection
 from trainer.types import Fragment, Trajectory
 
 ENV = "leopard/CliffWalking-v0"
@@ -199,3 +201,105 @@ def test_answers_outside_the_pool_are_listed_but_not_trained_on() -> None:
         {"answer_id": 1, "query_id": 1, "better": [11, 2, 4], "worse": [10, 0, 4]}
     ]
     assert (summary["foreign"], summary["skipped"], summary["equal"]) == ([2], [3], [])
+
+
+def test_scored_queries_carry_their_scores_and_stale_ones_are_withdrawn(
+    module_server: ServerProcess,
+) -> None:
+    """Iteration 1 asks two pairs scored 0.9 and 0.2; by iteration 2 the newest model scores
+    them 0.7 and 0.3, and this iteration's cut is 0.5: the first stays open with its new
+    priority, the second is withdrawn before anyone answers it."""
+    connection_ = connection(module_server, "scored")
+    pool = [walk(5), walk(6), walk(7)]
+    ids = connection_.upload_trajectories(pool, iteration=0)
+    iteration = 1
+    latest: list[QuerySelection] = []
+    newest_scores = {0: 0.7, 1: 0.3, 2: 0.8, 3: 0.6}  # by fragment a's start
+
+    def rescore(trajectories: Sequence[Trajectory], pairs: Sequence[Pair]) -> list[float]:
+        assert len(trajectories) == len(pool)
+        return [newest_scores[a.start] for a, _ in pairs]
+
+    source = ServerFeedbackSource(
+        connection_,
+        ledger=FeedbackLedger(),
+        delivered=0,
+        trajectory_ids=lambda: ids,
+        iteration=lambda: iteration,
+        wait=WaitPolicy(mode="schedule", interval_seconds=0, poll_seconds=0.05),
+        status=StatusReporter(lambda status: None, show_bar=False),
+        selection=lambda: latest[-1],
+        scorer=rescore,
+    )
+
+    def ask(pairs: list[Pair], scores: list[float]) -> None:
+        latest.append(
+            QuerySelection("disagreement", pairs, scores=np.array(scores), cut=min(scores))
+        )
+        assert source.preferences(pool, pairs) == []  # nobody answers
+
+    first = [(Fragment(0, 0, 4), Fragment(1, 0, 4)), (Fragment(1, 1, 4), Fragment(2, 0, 4))]
+    ask(first, [0.9, 0.2])
+    client = connection_.client
+    opened = client.list_queries(connection_.env, run="scored")
+    assert [q.priority for q in opened] == [0.9, 0.2]
+    iteration = 2
+    ask(
+        [(Fragment(2, 2, 4), Fragment(0, 5, 4)), (Fragment(0, 3, 4), Fragment(2, 5, 4))], [0.8, 0.5]
+    )
+    still_open = {q.id: q.priority for q in client.list_queries(connection_.env, run="scored")}
+    assert opened[1].id not in still_open and source.withdrawn == 1
+    assert still_open[opened[0].id] == 0.7
+    assert sorted(still_open.values(), reverse=True) == [0.8, 0.7, 0.5]
+    labeller = module_server.client(module_server.token("labeller"))
+    lease = labeller.lease_query(env=connection_.env)
+    assert lease is not None and lease.fragment_a.start == 2  # the highest score first
+
+
+def test_the_loop_trains_on_answers_as_changed_and_they_are_fixed_from_then_on(
+    module_server: ServerProcess,
+) -> None:
+    labeller = module_server.client(module_server.token("labeller"))
+    connection_ = connection(module_server, "changed")
+    pool = [walk(5), walk(6), walk(7)]
+    ids = connection_.upload_trajectories(pool, iteration=0)
+    pairs = [(Fragment(0, 0, 4), Fragment(1, 0, 4)), (Fragment(1, 2, 4), Fragment(2, 2, 4))]
+    pairs.append((Fragment(2, 0, 4), Fragment(0, 5, 4)))
+    refs = [
+        ((ids[a.trajectory_index], a.start, 4), (ids[b.trajectory_index], b.start, 4))
+        for a, b in pairs
+    ]
+    connection_.create_queries(refs, iteration=1)
+    answers = []
+    for _ in pairs:
+        lease = labeller.lease_query(env=connection_.env)
+        assert lease is not None
+        answers.append(labeller.answer_query(lease.query_id, "a", seconds=0.5))
+    by_fragment = {labeller.get_query(a.query_id).fragment_a.trajectory_id: a for a in answers}
+    changed, retracted = by_fragment[ids[0]], by_fragment[ids[1]]
+    labeller.change_answer(changed.id, "b")
+    labeller.retract_answer(retracted.id)
+    source = ServerFeedbackSource(
+        connection_,
+        ledger=FeedbackLedger(),
+        delivered=0,
+        trajectory_ids=lambda: ids,
+        iteration=lambda: 1,
+        wait=WaitPolicy(min_answers=2, poll_seconds=0.05),
+        status=StatusReporter(lambda status: None, show_bar=False, min_interval=0),
+    )
+    preferences = source.preferences(pool, pairs)  # same queries: idempotent, no new ones
+    # The change is trained on, the retracted answer is not; the third stays as given.
+    assert {(p.a, p.b, p.choice) for p in preferences} == {
+        (pairs[0][0], pairs[0][1], "b"),
+        (pairs[2][0], pairs[2][1], "a"),
+    }
+    assert source.ledger.counts()["answers"] == 2
+    # What the loop has is now fixed: the labeller can no longer change or take it back.
+    for attempt in (
+        lambda: labeller.change_answer(changed.id, "a"),
+        lambda: labeller.retract_answer(changed.id),
+    ):
+        with pytest.raises(LeopardAPIError) as refused:
+            attempt()
+        assert refused.value.status_code == 409

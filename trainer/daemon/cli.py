@@ -7,7 +7,9 @@ instant.
 from __future__ import annotations
 
 import argparse
+import logging
 import os
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -64,12 +66,15 @@ SETTING_FLAGS = (
     "queries_per_iteration",
     "fragment_length",
     "newest_fraction",
+    "query_selection",
+    "candidate_factor",
     "n_envs",
     "device",
     "wait_mode",
     "wait_min_answers",
     "wait_interval_seconds",
     "wait_poll_seconds",
+    "wait_server_seconds",
 )
 
 
@@ -84,6 +89,14 @@ def add_setting_flags(parser: argparse.ArgumentParser) -> None:
     settings.add_argument("--queries-per-iteration", type=int)
     settings.add_argument("--fragment-length", type=int)
     settings.add_argument("--newest-fraction", type=float, help="bias of queries to new rollouts")
+    settings.add_argument(
+        "--query-selection",
+        choices=("newest", "uniform", "disagreement", "entropy"),
+        help="which pairs are asked (disagreement needs [reward_model] ensemble_size >= 2)",
+    )
+    settings.add_argument(
+        "--candidate-factor", type=int, help="candidates scored per query asked (scored selection)"
+    )
     settings.add_argument("--n-envs", type=int, help="parallel environments")
     settings.add_argument("--device", help="torch device of the reward model and agent")
     settings.add_argument("--wait-mode", choices=("answers", "schedule"), help="[wait] mode")
@@ -95,6 +108,11 @@ def add_setting_flags(parser: argparse.ArgumentParser) -> None:
     )
     settings.add_argument(
         "--wait-poll-seconds", type=float, help="[wait] poll_seconds: seconds between polls"
+    )
+    settings.add_argument(
+        "--wait-server-seconds",
+        type=float,
+        help="[wait] server_seconds: start-up gives up on a server it never reached after this",
     )
 
 
@@ -127,4 +145,10 @@ def _run(args: argparse.Namespace) -> int:
         horizon=args.horizon,
         task=args.task,
     )
-    return main(options)
+    code = main(options)
+    # Everything is written (checkpoint, status, TensorBoard). Tearing down the interpreter
+    # with torch and SB3 loaded takes seconds on a busy machine, and a stop must be quick.
+    logging.shutdown()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
