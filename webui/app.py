@@ -22,7 +22,7 @@ from webui.render_cache import FrameCache
 from webui.session import Session
 from webui.training_view import TrainingView
 
-PANEL_WIDTH = 1000  # pixels: the clips are the point of the page, so the panel is wide
+PANEL_WIDTH = 1360  # pixels: the clips are the point of the page, so they take its width
 
 
 @dataclass(frozen=True)

@@ -32,6 +32,8 @@ class PreparedPair:
 
     Attributes:
         query_id: the query.
+        env: its env's name.
+        run: the run that asked it, if known.
         fragments: its (left, right) fragments.
         frames: JPEG frames of both side by side, ``max(len_a, len_b) + 1`` of them.
         fps: playback frames per second at speed 1.
@@ -39,6 +41,8 @@ class PreparedPair:
     """
 
     query_id: int
+    env: str
+    run: str | None
     fragments: tuple[FragmentRef, FragmentRef]
     frames: tuple[bytes, ...]
     fps: float
@@ -116,7 +120,7 @@ class PairFeed:
             for stale in [q for q in self._prepared if q <= self._last_id]:
                 del self._prepared[stale]
         if pair is None or pair.fragments != fragments:
-            pair = self._prepare(api, lease.query_id, lease.env, fragments)
+            pair = self._prepare(api, lease.query_id, lease.env, lease.run, fragments)
         self._wake.set()  # look ahead from here
         return pair
 
@@ -153,7 +157,7 @@ class PairFeed:
                 if query.answers_count >= query.answers_wanted:
                     continue
                 fragments = (query.fragment_a, query.fragment_b)
-                pair = self._prepare(api, query.id, query.env, fragments)
+                pair = self._prepare(api, query.id, query.env, query.run, fragments)
                 with self._lock:
                     if query.id > self._last_id:
                         self._prepared[query.id] = pair
@@ -164,6 +168,20 @@ class PairFeed:
         if name not in self._envs:
             self._envs[name] = api.get_env(name)
         return self._envs[name]
+
+    def env(self, name: str, *, fresh: bool = False) -> EnvPublic:
+        """The server's description of env ``name`` (``fresh``: ask again, e.g. for its task)."""
+        if fresh:
+            self._envs.pop(name, None)
+        return self._env(self._api(), name)
+
+    def last_frames(self, env_name: str, fragments: tuple[FragmentRef, FragmentRef]) -> bytes:
+        """One JPEG: the last frame of each fragment, side by side (rendered or from the cache)."""
+        api = self._api()
+        env = self._env(api, env_name)
+        left, right = (self._clip(api, env, fragment).result()[-1] for fragment in fragments)
+        picture = side_by_side(decode_clip([left]), decode_clip([right]))
+        return encode_clip(picture, quality=self.quality)[0]
 
     def _clip(
         self, api: LeopardClient, env: EnvPublic, fragment: FragmentRef
@@ -187,6 +205,7 @@ class PairFeed:
         api: LeopardClient,
         query_id: int,
         env_name: str,
+        run: str | None,
         fragments: tuple[FragmentRef, FragmentRef],
     ) -> PreparedPair:
         env = self._env(api, env_name)
@@ -194,6 +213,8 @@ class PairFeed:
         composed = side_by_side(decode_clip(left.result()), decode_clip(right.result()))
         return PreparedPair(
             query_id=query_id,
+            env=env_name,
+            run=run,
             fragments=fragments,
             frames=tuple(encode_clip(composed, quality=self.quality)),
             fps=playback_fps(env.gym_id),

@@ -32,7 +32,8 @@ CHROMIUM_ARGS = [
     "--disable-sync",
     "--no-first-run",
 ]
-SCREENSHOTS = Path(__file__).resolve().parents[2] / "test-artifacts" / "screenshots"
+# Every view at 1400x900, kept as CI artifacts (the directory is made by the tests).
+SCREENSHOTS = Path(__file__).resolve().parents[2] / "build" / "screenshots"
 
 
 def record_episode(env_id: str, n_steps: int, *, seed: int) -> dict[str, np.ndarray]:

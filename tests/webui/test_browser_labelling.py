@@ -19,6 +19,7 @@ from tests.webui.support import (
     running_ui,
     screenshot,
 )
+from webui.labelling import REPEAT_SECONDS
 
 pytestmark = pytest.mark.browser
 ENV = "leopard/CliffWalking-v0"
@@ -100,6 +101,7 @@ def test_labeller_answers_ten_by_click_and_ten_by_key(
             else:
                 page.keyboard.press(KEYS[choice])
             wait_for_answered(page, index + 1)
+            time.sleep(2 * REPEAT_SECONDS)  # the next answer is a person's, not a repeat
         screenshot(page, "labelling-after-20")
     assert shown == query_ids[:20]  # the server leases them by priority, highest first
     page_items = trainer.feedback(ENV, limit=100).items
