@@ -18,6 +18,8 @@ import numpy as np
 
 Source = Literal["trajectory", "demonstration"]
 _SAFE = re.compile(r"[^A-Za-z0-9_.-]+")
+# Bumped whenever the pictures change (e.g. cues drawn in), so older cached clips are not served.
+PICTURE_VERSION = "cues1"
 
 
 @dataclass(frozen=True)
@@ -51,7 +53,8 @@ class ClipKey:
         """A file name unique to this key, safe on every file system."""
         parts = (self.env, self.source, self.item_id, str(self.start), str(self.length))
         size = f"{self.width}x{self.height}"
-        return "-".join(_SAFE.sub("_", part) for part in (*parts, size)) + ".npz"
+        name = "-".join(_SAFE.sub("_", part) for part in (*parts, size))
+        return f"{name}-{PICTURE_VERSION}.npz"
 
 
 class FrameCache:

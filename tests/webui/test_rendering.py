@@ -23,7 +23,7 @@ CLIFF = "leopard/CliffWalking-v0"
 
 def test_fast_mujoco_frames_match_the_environments_renderer() -> None:
     arrays = record_episode(CHEETAH, 12, seed=0)
-    fast = FastRenderer()
+    fast = FastRenderer(cues=False)
     frames = fast(CHEETAH, arrays, 4, 6, width=160, height=120)
     reference = render_fragment(CHEETAH, arrays, 4, 6, width=160, height=120)
     assert frames.shape == reference.shape == (7, 120, 160, 3)
