@@ -22,6 +22,9 @@ from webui.render_cache import FrameCache
 from webui.session import Session
 from webui.training_view import TrainingView
 
+# viser's upload button says "File uploaded successfully." once the bytes arrived, whether or not
+# the server then stored them; the demonstrations tab says what happened, in one place.
+PAGE_STYLE = "<style>.mantine-Notification-root:has(.tabler-icon-check) {display:none}</style>"
 PANEL_WIDTH = 1360  # pixels: the clips are the point of the page, so they take its width
 
 
@@ -90,6 +93,7 @@ class BrowserState:
             session, self.renderer, ahead=self.config.ahead, clip_height=self.config.clip_height
         )
         with self.client.atomic():
+            gui.add_html(PAGE_STYLE, order=-91)
             gui.add_markdown(f"Signed in as **{session.labeller}**", order=-90)
             tabs = gui.add_tab_group()
             with tabs.add_tab("Label", viser.Icon.THUMB_UP):

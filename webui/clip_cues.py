@@ -30,6 +30,23 @@ def cell_centre(cell: int, width: int, height: int) -> tuple[float, float]:
     return (col + 0.5) * width / CLIFF_COLS, (row + 0.5) * height / CLIFF_ROWS
 
 
+def draw_cliff_path(frame: np.ndarray, cells: Sequence[int]) -> np.ndarray:
+    """``frame`` (uint8 ``[H, W, 3]``) with the path through ``cells`` drawn on it (a new array).
+
+    A line joins the cells' centres, with a dot on each but the last (the agent stands there).
+    """
+    height, width = frame.shape[:2]
+    radius = max(min(width / CLIFF_COLS, height / CLIFF_ROWS) * 0.12, 1.5)
+    points = [cell_centre(cell, width, height) for cell in cells]
+    image = Image.fromarray(frame)
+    draw = ImageDraw.Draw(image)
+    if len(points) > 1:
+        draw.line(points, fill=PATH_COLOUR, width=max(round(radius * 0.8), 1))
+    for x, y in points[:-1]:
+        draw.ellipse((x - radius, y - radius, x + radius, y + radius), fill=PATH_COLOUR)
+    return np.asarray(image)
+
+
 def draw_cliff_paths(frames: np.ndarray, cells: Sequence[int]) -> np.ndarray:
     """Frame ``k`` with the path through ``cells[0..k]`` drawn on it.
 
@@ -42,20 +59,7 @@ def draw_cliff_paths(frames: np.ndarray, cells: Sequence[int]) -> np.ndarray:
     """
     if len(frames) != len(cells):
         raise ValueError(f"{len(frames)} frames for {len(cells)} cells")
-    height, width = frames.shape[1:3]
-    radius = max(min(width / CLIFF_COLS, height / CLIFF_ROWS) * 0.12, 1.5)
-    points = [cell_centre(cell, width, height) for cell in cells]
-    out = np.empty_like(frames)
-    for k, frame in enumerate(frames):
-        image = Image.fromarray(frame)
-        draw = ImageDraw.Draw(image)
-        walked = points[: k + 1]
-        if len(walked) > 1:
-            draw.line(walked, fill=PATH_COLOUR, width=max(round(radius * 0.8), 1))
-        for x, y in walked[:-1]:  # the agent itself stands on the last one
-            draw.ellipse((x - radius, y - radius, x + radius, y + radius), fill=PATH_COLOUR)
-        out[k] = np.asarray(image)
-    return out
+    return np.stack([draw_cliff_path(frame, cells[: k + 1]) for k, frame in enumerate(frames)])
 
 
 def add_ground_cues(

@@ -1,8 +1,10 @@
-"""The demonstrations view: upload good and failed demonstrations, watch them, rank them.
+"""The demonstrations view: record, upload, watch, rank and delete demonstrations.
 
 Ranking is by tiers: each demonstration gets a tier number (1 = best); demonstrations sharing a
-number are tied. "Save ranking" sends the tiers to the server; the view always shows the ranking
-the server holds, so a reload shows it as saved.
+number are tied. Rankings are always best first, so among negative demonstrations tier 1 is the
+*least bad* failure. "Save ranking" sends the tiers to the server; the view always shows the
+ranking the server holds, so a reload shows it as saved. Each listed demonstration plays in
+place, to its last step; its uploader (or an admin) may delete it.
 """
 
 from __future__ import annotations
@@ -18,15 +20,17 @@ from PIL import Image
 
 from server.client import LeopardAPIError
 from server.schemas import DemonstrationPublic, EnvPublic, Polarity
+from webui.demo_recorder import RecorderPanel
 from webui.frames import clip_size, decode_jpeg
+from webui.labelling import set_value
 from webui.playback import Player, playback_fps
 from webui.render_ahead import ClipRenderer
 from webui.render_cache import ClipKey
 from webui.session import Session
 from webui.viser_compat import LiteralColor, show_jpeg
 
-PREVIEW_STEPS = 64  # a demonstration's preview shows its first steps; enough to see what it does
-THUMBNAIL_WIDTH = 160
+MAX_PLAY_STEPS = 1000  # a whole demonstration of every paper env (horizons 250 and 1000)
+THUMBNAIL_WIDTH = 240
 UNRANKED = "unranked"
 POLARITIES: tuple[Polarity, ...] = ("positive", "negative")
 UPLOAD_COLOURS: dict[Polarity, LiteralColor] = {"positive": "green", "negative": "red"}
@@ -80,17 +84,20 @@ class DemonstrationsView:
         self._lists: list[viser.GuiFolderHandle] = []
         self._tier_inputs: dict[Polarity, dict[int, viser.GuiDropdownHandle[str]]] = {}
         self._preview_frames: list[bytes] = []
-        self._lock = threading.Lock()
+        self._lock = threading.RLock()  # a cached thumbnail's callback runs inside reload
         self._stop = threading.Event()
+        self._playing: viser.GuiImageHandle | None = None
+        self._list_images: list[viser.GuiImageHandle] = []  # the images of the list shown now
         gui = client.gui
         gui.add_markdown(
             "**Demonstrations** show the agent what to do (*positive*) and what not to do "
-            "(*negative*). Upload a `.npz` file with `observations` and `actions` (and the env's "
-            "`render_*` arrays to see it played back)."
+            "(*negative*). Record one by playing below, or upload a `.npz` file with "
+            "`observations` and `actions` (and the env's `render_*` arrays to see it played back)."
         )
         self.gui_env = gui.add_dropdown("Environment", options=["(none yet)"])
+        self.recorder = RecorderPanel(client, session, lambda: self.env, self._on_recorded)
         self.gui_note = gui.add_text(
-            "Note", initial_value="", hint="optional: what this demo shows"
+            "Note", initial_value="", hint="optional: what this demo shows (its name in the list)"
         )
         self.gui_upload = {
             polarity: gui.add_upload_button(
@@ -101,10 +108,6 @@ class DemonstrationsView:
             for polarity in POLARITIES
         }
         self.gui_upload_status = gui.add_markdown("")
-        self.gui_preview_title = gui.add_markdown("", visible=False)
-        self.gui_preview = gui.add_image(
-            np.full((64, 64, 3), 255, dtype=np.uint8), format="jpeg", visible=False
-        )
         self.player = Player(show=self._show_preview_frame)
         self.gui_lists = gui.add_folder("Demonstrations of this environment")
         self._bind()
@@ -115,7 +118,12 @@ class DemonstrationsView:
             button.on_upload(functools.partial(self._on_upload, polarity))
 
     def _on_env(self, _event: object) -> None:
+        self.recorder.describe_env(self.env)
         self.reload()
+
+    def _on_recorded(self, message: str) -> None:
+        self.reload()
+        self.gui_upload_status.content = message
 
     def _on_upload(
         self, polarity: Polarity, event: viser.GuiEvent[viser.GuiUploadButtonHandle]
@@ -168,6 +176,7 @@ class DemonstrationsView:
         except Exception as error:
             self.session.report(error)
             return
+        set_value(self.gui_note, "")  # the next upload gets its own note
         self.reload()  # first, so the message appears with the new list
         self.gui_upload_status.content = f"**Stored** {polarity} demonstration **#{demo.id}**."
 
@@ -183,6 +192,8 @@ class DemonstrationsView:
             self.session.report(error)
             return
         with self._lock, self.client.atomic(), self.gui_lists:
+            self._playing = None  # its image goes with the old list
+            self._list_images = []
             for folder in self._lists:
                 folder.remove()
             self._lists = []
@@ -208,28 +219,60 @@ class DemonstrationsView:
             if not demos:
                 gui.add_markdown(f"*No {polarity} demonstrations yet.*")
             for demo in demos:
-                note = f" — {demo.note}" if demo.note else ""
-                gui.add_markdown(f"**#{demo.id}** · {demo.length} steps · by {demo.uploader}{note}")
-                thumbnail = gui.add_image(
+                gui.add_markdown(demo_line(demo))
+                image = gui.add_image(
                     np.full((THUMBNAIL_WIDTH // 2, THUMBNAIL_WIDTH, 3), 235, dtype=np.uint8),
                     format="jpeg",
                 )
-                self._request_thumbnail(env, demo, thumbnail)
+                self._list_images.append(image)
+                self._request_thumbnail(env, demo, image)
                 play = gui.add_button(f"Play #{demo.id}", icon=viser.Icon.PLAYER_PLAY)
-                play.on_click(functools.partial(self._on_play, env, demo))
+                play.on_click(functools.partial(self._on_play, env, demo, image))
+                if self._may_delete(demo):
+                    delete = gui.add_button(
+                        f"Delete #{demo.id}", color="red", icon=viser.Icon.TRASH
+                    )
+                    delete.on_click(functools.partial(self._on_delete, demo))
                 inputs[demo.id] = gui.add_dropdown(
                     f"Tier of #{demo.id}", options=options, initial_value=choices[demo.id]
                 )
             if demos:
-                gui.add_markdown("Tier 1 is the best; give equal demonstrations the same tier.")
+                gui.add_markdown(TIER_HELP[polarity])
                 save = gui.add_button(f"Save {polarity} ranking", icon=viser.Icon.DEVICE_FLOPPY)
                 save.on_click(functools.partial(self._on_save, polarity))
                 status = "saved" if tiers else "not ranked yet"
                 gui.add_markdown(f"Ranking on the server: {_describe_tiers(tiers) or status}")
         self._tier_inputs[polarity] = inputs
 
-    def _on_play(self, env: EnvPublic, demo: DemonstrationPublic, _event: object) -> None:
-        self.play(env, demo)
+    def _may_delete(self, demo: DemonstrationPublic) -> bool:
+        return demo.uploader == self.session.labeller or self.session.role == "admin"
+
+    def _on_delete(self, demo: DemonstrationPublic, _event: object) -> None:
+        self.delete(demo)
+
+    def delete(self, demo: DemonstrationPublic) -> None:
+        api = self.session.api
+        if api is None:
+            return
+        try:
+            api.delete_demonstration(demo.id)
+        except LeopardAPIError as error:
+            self.gui_upload_status.content = f"**Not deleted.** {error.detail}"
+            return
+        except Exception as error:
+            self.session.report(error)
+            return
+        self.reload()
+        self.gui_upload_status.content = f"**Deleted** {demo.polarity} demonstration #{demo.id}."
+
+    def _on_play(
+        self,
+        env: EnvPublic,
+        demo: DemonstrationPublic,
+        image: viser.GuiImageHandle,
+        _event: object,
+    ) -> None:
+        self.play(env, demo, image)
 
     def _on_save(self, polarity: Polarity, _event: object) -> None:
         self.save_ranking(polarity)
@@ -250,51 +293,78 @@ class DemonstrationsView:
         self.reload()
         self.gui_upload_status.content = f"**Saved** the {polarity} ranking."
 
-    def _clip_key(self, env: EnvPublic, demo: DemonstrationPublic) -> ClipKey:
+    def _clip_key(self, env: EnvPublic, demo: DemonstrationPublic, length: int) -> ClipKey:
         width, height = clip_size(env.gym_id, height=self.clip_height)
-        length = min(demo.length, PREVIEW_STEPS)
         return ClipKey(env.name, "demonstration", str(demo.id), 0, length, width, height)
 
-    def _submit(self, env: EnvPublic, demo: DemonstrationPublic) -> Future[list[bytes]]:
+    def _submit(
+        self, env: EnvPublic, demo: DemonstrationPublic, *, length: int
+    ) -> Future[list[bytes]]:
         api = self.session.api
         assert api is not None
-        return self.renderer.submit(
-            self._clip_key(env, demo), env.gym_id, lambda: api.get_demonstration_arrays(demo.id)
-        )
+        key = self._clip_key(env, demo, max(min(length, demo.length), 1))
+        return self.renderer.submit(key, env.gym_id, lambda: api.get_demonstration_arrays(demo.id))
 
     def _request_thumbnail(
         self, env: EnvPublic, demo: DemonstrationPublic, image: viser.GuiImageHandle
     ) -> None:
         def show(future: Future[list[bytes]]) -> None:
-            if future.exception() is None:
-                image.image = thumbnail(decode_jpeg(future.result()[0]))
+            if future.exception() is not None:
+                return
+            with self._lock:  # the list may have been rebuilt meanwhile: its image is gone
+                if image in self._list_images:
+                    image.image = thumbnail(decode_jpeg(future.result()[0]))
 
-        self._submit(env, demo).add_done_callback(show)
+        self._submit(env, demo, length=1).add_done_callback(show)
 
-    def play(self, env: EnvPublic, demo: DemonstrationPublic) -> None:
-        """Play a demonstration's first steps in the preview, looping."""
+    def play(self, env: EnvPublic, demo: DemonstrationPublic, image: viser.GuiImageHandle) -> None:
+        """Play a demonstration in its own place in the list, every step, looping."""
         try:
-            frames = self._submit(env, demo).result()
+            frames = self._submit(env, demo, length=MAX_PLAY_STEPS).result()
         except Exception as error:
             self.gui_upload_status.content = f"**Cannot play #{demo.id}:** {error}"
             return
-        with self.client.atomic():
+        with self._lock, self.client.atomic():
+            if image not in self._list_images:
+                return  # the list changed while it rendered
+            self._stop_playing()
             self._preview_frames = frames
+            self._playing = image
             self.player.load(len(frames), playback_fps(env.gym_id))
-            self.gui_preview_title.content = f"Playing **#{demo.id}** ({demo.polarity})"
-            self.gui_preview_title.visible = True
-            self.gui_preview.visible = True
             self._show_preview_frame(0)
 
+    def _stop_playing(self) -> None:
+        self._playing = None
+
     def _show_preview_frame(self, frame: int) -> None:
-        if frame < len(self._preview_frames):
-            show_jpeg(self.gui_preview, self._preview_frames[frame])
+        image = self._playing
+        if image is not None and frame < len(self._preview_frames):
+            show_jpeg(image, self._preview_frames[frame])
 
 
 def thumbnail(frame: np.ndarray, *, width: int = THUMBNAIL_WIDTH) -> np.ndarray:
     """``frame`` (uint8 ``[H, W, 3]``) scaled to ``width`` pixels wide, keeping its aspect."""
     height = max(round(frame.shape[0] * width / frame.shape[1]), 1)
     return np.asarray(Image.fromarray(frame).resize((width, height), Image.Resampling.BILINEAR))
+
+
+TIER_HELP: dict[Polarity, str] = {
+    "positive": "Tier 1 is the **best**; give equally good demonstrations the same tier.",
+    "negative": (
+        "Tier 1 is the **least bad** failure (rankings are always best first); give equally "
+        "bad demonstrations the same tier."
+    ),
+}
+
+
+def demo_line(demo: DemonstrationPublic) -> str:
+    """Name, length, the env's return where known, and uploader of a demonstration."""
+    name = demo.note or f"Demonstration #{demo.id}"
+    parts = [f"**{name}**", f"#{demo.id}", f"{demo.length} steps"]
+    if demo.true_return is not None:
+        parts.append(f"env return **{demo.true_return:.1f}**")
+    parts.append(f"by {demo.uploader}")
+    return " · ".join(parts)
 
 
 def _describe_tiers(tiers: Sequence[Sequence[int]]) -> str:

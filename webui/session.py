@@ -41,6 +41,7 @@ class Session:
         self.server_url = server_url
         self.api: LeopardClient | None = None
         self.labeller = ""
+        self.role = ""
         self.listeners: list[Callable[[], None]] = []
         self._default_token = default_token
         self._on_signed_in = on_signed_in
@@ -120,7 +121,7 @@ class Session:
             self.report(error)
             return False
         self.client.local_storage.set_item(TOKEN_KEY, token)
-        self.labeller = me.name
+        self.labeller, self.role = me.name, me.role
         first, earlier, self.api = self.api is None, self.api, api
         if earlier is not None:
             earlier.close()  # a revoked token was replaced from the form

@@ -1,7 +1,9 @@
-"""Demonstrations in a real browser: upload (valid and invalid), list, rank in tiers, reload."""
+"""Demonstrations in a real browser: upload (valid and invalid), list, play, rank in tiers,
+delete, reload; and a demonstration recorded by playing with the arrow keys."""
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import Any
 
@@ -14,6 +16,7 @@ from tests.webui.support import chromium, record_episode, register_env, running_
 
 pytestmark = pytest.mark.browser
 ENV = "leopard/CliffWalking-v0"
+UPLOADED_TOAST = "File uploaded successfully"  # viser's, shown even when the server refused
 
 
 def upload_through_page(page: Any, button: str, path: Path) -> None:
@@ -48,31 +51,58 @@ def test_upload_list_rank_and_reload(server: ServerProcess, tmp_path: Path) -> N
         labeller.upload_demonstration(ENV, "positive", record_episode(ENV, 30, seed=s)).id
         for s in (3, 4)
     ]
+    bobs = server.client(server.token("labeller", "bob"))
+    foreign = bobs.upload_demonstration(ENV, "negative", record_episode(ENV, 20, seed=5)).id
+    garbage = tmp_path / "garbage.npz"
+    garbage.write_bytes(b"this is not an npz archive at all" * 10)
     with (
         chromium() as browser,
         running_ui(
             server.url, tmp_path / "cache", token=server.tokens["labeller"], log=tmp_path / "ui.log"
         ) as ui,
     ):
-        page = browser.new_page(viewport={"width": 1400, "height": 1400})
+        page = browser.new_page(viewport={"width": 1400, "height": 900})
         open_demos(page, ui.url)
+        note = page.get_by_text("Note", exact=True).locator("xpath=following::input[1]")
+        note.fill("a long good walk")
         upload_through_page(page, "Upload positive demo (.npz)", good)
         page.get_by_text("positive demonstration #").wait_for(timeout=30_000)
         uploaded = max(d.id for d in labeller.list_demonstrations(ENV, "positive"))
         page.get_by_role("button", name=f"Play #{uploaded}").wait_for()  # it is in the list
+        page.get_by_text(f"a long good walk · #{uploaded} · 40 steps").wait_for()
+        assert note.input_value() == ""  # the note went with that upload
+        # viser's own "uploaded" toast is not shown: the page's one line says what happened.
+        assert not any(toast.is_visible() for toast in page.get_by_text(UPLOADED_TOAST).all())
+
+        upload_through_page(page, "Upload negative demo (.npz)", garbage)
+        page.get_by_text("Not stored.").wait_for(timeout=30_000)
+        refused = page.get_by_text("The server said").inner_text()
+        assert "not a readable .npz archive" in refused and "allow_pickle" not in refused
+        assert not any(toast.is_visible() for toast in page.get_by_text(UPLOADED_TOAST).all())
 
         upload_through_page(page, "Upload negative demo (.npz)", bad)
-        page.get_by_text("Not stored.").wait_for(timeout=30_000)
-        assert refusal.value.detail in page.get_by_text("The server said").inner_text()
-        assert labeller.list_demonstrations(ENV, "negative") == []
+        page.get_by_text(refusal.value.detail).wait_for(timeout=30_000)
+        assert [d.id for d in labeller.list_demonstrations(ENV, "negative")] == [foreign]
 
-        tiers = {others[0]: "1", uploaded: "1", others[1]: "2"}
+        # Only one's own demonstrations can be deleted.
+        assert page.get_by_role("button", name=f"Delete #{foreign}").count() == 0
+        page.get_by_role("button", name=f"Delete #{others[1]}").click()
+        page.get_by_text(f"Deleted positive demonstration #{others[1]}").wait_for(timeout=30_000)
+        assert others[1] not in [d.id for d in labeller.list_demonstrations(ENV, "positive")]
+        others.pop()
+
+        tiers = {others[0]: "2", uploaded: "1"}
         for demo_id, tier in tiers.items():
             choose_tier(page, demo_id, tier)
         page.get_by_role("button", name="Save positive ranking").click()
         page.get_by_text("the positive ranking.").wait_for(timeout=30_000)
         page.get_by_role("button", name=f"Play #{uploaded}").click()
-        page.get_by_text(f"Playing #{uploaded}").wait_for(timeout=30_000)
+        # It plays to its last step (40), not only the first ones.
+        whole = f"*demonstration-{uploaded}-0-40-*"
+        deadline = time.monotonic() + 30
+        while not list(ui.cache_dir.glob(whole)) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert list(ui.cache_dir.glob(whole)), "the whole demonstration was never rendered"
         screenshot(page, "demonstrations")
 
         page.reload()
@@ -84,4 +114,34 @@ def test_upload_list_rank_and_reload(server: ServerProcess, tmp_path: Path) -> N
         screenshot(page, "demonstrations-reloaded")
     ranking = labeller.get_ranking(ENV, "positive")
     assert ranking is not None
-    assert [sorted(tier) for tier in ranking.tiers] == [sorted([others[0], uploaded]), [others[1]]]
+    assert ranking.tiers == [[uploaded], [others[0]]]
+
+
+def test_a_demonstration_recorded_with_the_arrow_keys_reaches_the_server(
+    server: ServerProcess, tmp_path: Path
+) -> None:
+    register_env(server.client("admin"), ENV)
+    labeller = server.client("labeller")
+    with (
+        chromium() as browser,
+        running_ui(
+            server.url, tmp_path / "cache", token=server.tokens["labeller"], log=tmp_path / "ui.log"
+        ) as ui,
+    ):
+        page = browser.new_page(viewport={"width": 1400, "height": 900})
+        open_demos(page, ui.url)
+        page.get_by_text("move up").wait_for(timeout=30_000)  # the key map is shown
+        page.get_by_role("button", name="Start recording").click()
+        page.get_by_text("Recording: 0 steps").wait_for(timeout=30_000)
+        # Up, right, right, then down into the cliff (which puts the agent back on the start).
+        for count, key in enumerate(["ArrowUp", "ArrowRight", "ArrowRight", "ArrowDown"], 1):
+            page.keyboard.press(key)
+            page.get_by_text(f"Recording: {count} steps").wait_for(timeout=30_000)
+        screenshot(page, "demonstrations-recording")
+        page.get_by_role("button", name="Keep as positive demo").click()
+        page.get_by_text("Stored the recording as positive demonstration").wait_for(timeout=30_000)
+    (demo,) = labeller.list_demonstrations(ENV, "positive")
+    arrays = labeller.get_demonstration_arrays(demo.id)
+    assert arrays["actions"].tolist() == [0, 1, 1, 2]  # CliffWalking: 0 up, 1 right, 2 down
+    assert arrays["observations"].tolist() == [36, 24, 25, 26, 36]
+    assert arrays["rewards"].tolist()[-1] == -100  # the fall into the cliff
