@@ -22,15 +22,21 @@ def test_training_view_shows_status_and_plots_after_an_iteration(
         chromium() as browser,
         running_ui(server.url, tmp_path / "cache", token=server.tokens["labeller"]) as ui,
     ):
-        page = browser.new_page(viewport={"width": 1400, "height": 1200})
+        page = browser.new_page(viewport={"width": 1400, "height": 900})
         page.goto(ui.url)
         page.get_by_role("tab", name="Training").click()
         page.get_by_text("Waiting for the trainer to report a run").wait_for(timeout=60_000)
         assert page.locator(".uplot").count() == 0
 
-        history = [
-            {"iteration": 0, "reward_loss": 0.9, "true_return": -250.0},
-            {"iteration": 1, "reward_loss": 0.4, "true_return": -120.0},
+        history = [  # as the trainer daemon writes it
+            {"iteration": 1, "reward_steps": 20, "true_return_mean": -1250.0},
+            {"iteration": 1, "feedback_preferences": 8, "feedback_negative": 1},
+            {"iteration": 1, "reward_step": 0, "reward_loss": 0.9},
+            {"iteration": 1, "reward_step": 19, "reward_loss": 0.4},
+            {"iteration": 2, "reward_steps": 10, "true_return_mean": -120.0},
+            {"iteration": 2, "feedback_preferences": 16, "feedback_negative": 2},
+            {"iteration": 2, "reward_step": 0, "reward_loss": 0.5},
+            {"iteration": 2, "reward_step": 9, "reward_loss": 0.1},
         ]
         trainer.put_run(
             "cliff-seed-0",
@@ -43,12 +49,15 @@ def test_training_view_shows_status_and_plots_after_an_iteration(
         page.get_by_text("phase training agent").wait_for(timeout=30_000)
         status = page.get_by_text("phase training agent").inner_text()
         assert "cliff-seed-0" in status and "iteration 1" in status
-        page.locator(".uplot").nth(1).wait_for(timeout=30_000)  # loss and return plots
+        page.locator(".uplot").nth(2).wait_for(timeout=30_000)
         titles = page.locator(".uplot .u-title").all_inner_texts()
         assert titles == [
-            "Reward-model loss per iteration",
-            "Ground-truth return per iteration",
+            "Feedback the trainer had, per iteration",
+            "True return of the agent, per iteration",
+            "Reward-model loss per training step",
         ]
         legend = page.locator(".uplot .u-legend").all_inner_texts()
-        assert "reward_loss" in legend[0] and "true_return" in legend[1]
+        assert "preferences (strict)" in legend[0] and "negative demos" in legend[0]
+        assert "mean per episode" in legend[1]
+        assert "iteration 1" in legend[2] and "iteration 2" in legend[2]
         screenshot(page, "training")

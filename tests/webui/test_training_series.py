@@ -6,7 +6,7 @@ import numpy as np
 
 from server.schemas import LabellerStats, LabellerStatsPublic
 from webui.demos_view import choices_from_tiers, tiers_from_choices
-from webui.training_view import labeller_bars, series_per_iteration
+from webui.training_view import PLOTS, labeller_bars, loss_per_step, series_per_iteration
 
 
 def test_series_take_the_last_record_of_each_iteration_and_leave_gaps_as_nan() -> None:
@@ -61,3 +61,57 @@ def test_tiers_round_trip_through_the_dropdown_choices() -> None:
         7: "1",
         9: "unranked",
     }
+
+
+# The history as the trainer daemon writes it: one record per iteration, and a thinned loss
+# curve of per-step records after it.
+DAEMON_HISTORY: list[dict[str, object]] = [
+    {
+        "iteration": 1,
+        "reward_steps": 30,
+        "true_return_mean": -1200.0,
+        "feedback_preferences": 8,
+        "feedback_equal": 1,
+        "feedback_positive": 2,
+        "feedback_negative": 0,
+    },
+    {"iteration": 1, "reward_step": 0, "reward_loss": 0.9},
+    {"iteration": 1, "reward_step": 29, "reward_loss": 0.5},
+    {
+        "iteration": 2,
+        "reward_steps": 10,
+        "true_return_mean": -300.0,
+        "feedback_preferences": 15,
+        "feedback_equal": 2,
+        "feedback_positive": 2,
+        "feedback_negative": 1,
+    },
+    {"iteration": 2, "reward_step": 0, "reward_loss": 0.6},
+    {"iteration": 2, "reward_step": 9, "reward_loss": 0.2},
+]
+
+
+def test_loss_steps_continue_across_iterations_one_series_each() -> None:
+    x, series = loss_per_step(DAEMON_HISTORY)
+    assert x.tolist() == [0.0, 29.0, 30.0, 39.0]  # iteration 2 starts after 1's 30 steps
+    assert list(series) == ["iteration 1", "iteration 2"]
+    assert (
+        np.allclose(series["iteration 1"][:2], [0.9, 0.5])
+        and np.isnan(series["iteration 1"][2:]).all()
+    )
+    assert (
+        np.allclose(series["iteration 2"][2:], [0.6, 0.2])
+        and np.isnan(series["iteration 2"][:2]).all()
+    )
+
+
+def test_feedback_and_return_plots_read_the_daemon_names() -> None:
+    specs = {spec.key: spec for spec in PLOTS}
+    x, feedback = specs["feedback"].series(DAEMON_HISTORY)
+    assert x.tolist() == [1.0, 2.0]
+    assert feedback["preferences (strict)"].tolist() == [8.0, 15.0]
+    assert feedback["negative demos"].tolist() == [0.0, 1.0]
+    x, returns = specs["return"].series(DAEMON_HISTORY)
+    assert returns == {"mean per episode": returns["mean per episode"]}
+    assert returns["mean per episode"].tolist() == [-1200.0, -300.0]
+    assert all(spec.x_label and spec.y_label for spec in PLOTS)  # every axis says what it is
