@@ -13,7 +13,7 @@ Teach it with the synthetic oracle, from the repository root::
 
 from __future__ import annotations
 
-from typing import Any, ClassVar
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -25,7 +25,7 @@ MOVES = np.array([[-STEP, 0.0], [STEP, 0.0], [0.0, -STEP], [0.0, STEP]], dtype=n
 FRAME = 96  # frames are FRAME x FRAME pixels
 
 
-class ReachTarget(gym.Env[np.ndarray, int]):
+class ReachTarget(gym.Env[np.ndarray, np.int64]):
     """Move the dot onto the target (module docstring).
 
     Args:
@@ -33,7 +33,7 @@ class ReachTarget(gym.Env[np.ndarray, int]):
         size: half the table's width; positions lie in ``[-size, size]^2``.
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 10}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}  # noqa: RUF012 (gymnasium API)
 
     def __init__(self, render_mode: str | None = None, size: float = 1.0) -> None:
         if size <= 0:
@@ -56,7 +56,7 @@ class ReachTarget(gym.Env[np.ndarray, int]):
         self._target = self.np_random.uniform(-self.size, self.size, 2).astype(np.float32)
         return self._observation(), {}
 
-    def step(self, action: int) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+    def step(self, action: np.int64) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         moved = self._dot + MOVES[int(action)]
         self._dot = np.clip(moved, -self.size, self.size).astype(np.float32)
         distance = float(np.linalg.norm(self._dot - self._target))

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any, ClassVar
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -19,7 +19,7 @@ class NoisyReach(ReachTarget):
         super().__init__(render_mode=render_mode)
         self._noise = np.random.default_rng()  # deliberately unseeded
 
-    def step(self, action: int) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+    def step(self, action: np.int64) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         self._dot = (self._dot + self._noise.normal(0, 0.01, 2)).astype(np.float32)
         return super().step(action)
 
@@ -27,13 +27,13 @@ class NoisyReach(ReachTarget):
 class NoFrames(ReachTarget):
     """Renders only for people at a screen: no ``rgb_array``."""
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["human"], "render_fps": 10}
+    metadata = {"render_modes": ["human"], "render_fps": 10}  # noqa: RUF012 (gymnasium API)
 
 
-class TextObservations(gym.Env[str, int]):
+class TextObservations(gym.Env[str, np.int64]):
     """An observation space LEOPARD cannot learn from."""
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 10}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}  # noqa: RUF012 (gymnasium API)
 
     def __init__(self, render_mode: str | None = None) -> None:
         self.observation_space = spaces.Text(8)
@@ -43,7 +43,7 @@ class TextObservations(gym.Env[str, int]):
         super().reset(seed=seed)
         return "a", {}
 
-    def step(self, action: int) -> Any:
+    def step(self, action: np.int64) -> Any:
         return "a", 0.0, False, False, {}
 
 
@@ -51,7 +51,7 @@ class DictGrid(gym.Env[dict[str, Any], np.ndarray]):
     """Dict observations (a Box and a Discrete part) and MultiDiscrete actions: the Box part
     moves by the first action part; reward for matching the Discrete part with the second."""
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 10}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}  # noqa: RUF012 (gymnasium API)
 
     def __init__(self, render_mode: str | None = None) -> None:
         self.render_mode = render_mode
@@ -89,7 +89,7 @@ class PixelLamp(gym.Env[np.ndarray, np.ndarray]):
     """Image observations (uint8 16x16x3) and MultiBinary actions: switching on the lamps that
     are lit in the picture pays."""
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 10}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}  # noqa: RUF012 (gymnasium API)
 
     def __init__(self, render_mode: str | None = None) -> None:
         self.render_mode = render_mode

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from tests.webui.support import record_episode
+from trainer.envs.ref import EnvRef
 from trainer.envs.render import render_fragment
 from webui.fast_render import FastRenderer
 from webui.frames import clip_size, decode_clip
@@ -23,7 +24,7 @@ CLIFF = "leopard/CliffWalking-v0"
 
 def test_fast_mujoco_frames_match_the_environments_renderer() -> None:
     arrays = record_episode(CHEETAH, 12, seed=0)
-    fast = FastRenderer()
+    fast = FastRenderer(cues=False)
     frames = fast(CHEETAH, arrays, 4, 6, width=160, height=120)
     reference = render_fragment(CHEETAH, arrays, 4, 6, width=160, height=120)
     assert frames.shape == reference.shape == (7, 120, 160, 3)
@@ -50,7 +51,8 @@ def test_clip_renderer_renders_each_clip_once_and_serves_it_from_disk(tmp_path: 
     fetches = []
 
     def counting_render(
-        env_id: str,
+        env_id: EnvRef | str,
+        /,
         data: Mapping[str, np.ndarray],
         start: int,
         length: int,

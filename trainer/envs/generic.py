@@ -27,6 +27,7 @@ A trajectory's render arrays say which path drew it (`trainer.envs.render`).
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any, SupportsFloat
 
 import gymnasium as gym
@@ -72,7 +73,8 @@ class FixedHorizon(gym.Wrapper[Any, Any, Any, Any]):
         observation, reward, terminated, inner_truncated, info = self.env.step(action)
         if (terminated or inner_truncated) and not truncated:
             self._final = observation
-            self._final_render = dict(info.get("render_state", {}))
+            state = info.get("render_state")
+            self._final_render = dict(state) if isinstance(state, Mapping) else {}
         return observation, reward, False, truncated, info
 
     @property
