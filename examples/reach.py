@@ -25,7 +25,7 @@ MOVES = np.array([[-STEP, 0.0], [STEP, 0.0], [0.0, -STEP], [0.0, STEP]], dtype=n
 FRAME = 96  # frames are FRAME x FRAME pixels
 
 
-class ReachTarget(gym.Env[np.ndarray, int]):
+class ReachTarget(gym.Env[np.ndarray, np.int64]):
     """Move the dot onto the target (module docstring).
 
     Args:
@@ -33,7 +33,7 @@ class ReachTarget(gym.Env[np.ndarray, int]):
         size: half the table's width; positions lie in ``[-size, size]^2``.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}  # noqa: RUF012 (gymnasium's)
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}  # noqa: RUF012 (gymnasium API)
 
     def __init__(self, render_mode: str | None = None, size: float = 1.0) -> None:
         if size <= 0:
@@ -41,7 +41,7 @@ class ReachTarget(gym.Env[np.ndarray, int]):
         self.render_mode = render_mode
         self.size = float(size)
         self.observation_space = spaces.Box(-self.size, self.size, shape=(4,), dtype=np.float32)
-        self.action_space = spaces.Discrete(len(MOVES))  # type: ignore[assignment]
+        self.action_space = spaces.Discrete(len(MOVES))
         self._dot = np.zeros(2, dtype=np.float32)
         self._target = np.zeros(2, dtype=np.float32)
 
@@ -56,7 +56,7 @@ class ReachTarget(gym.Env[np.ndarray, int]):
         self._target = self.np_random.uniform(-self.size, self.size, 2).astype(np.float32)
         return self._observation(), {}
 
-    def step(self, action: int) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+    def step(self, action: np.int64) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         moved = self._dot + MOVES[int(action)]
         self._dot = np.clip(moved, -self.size, self.size).astype(np.float32)
         distance = float(np.linalg.norm(self._dot - self._target))

@@ -194,6 +194,11 @@ class RewardNet(nn.Module):
             stacked = [member[depth] for member in members]
             layers.append(first if len(members) == 1 else EnsembleLinear(stacked))
         self.mlp = nn.Sequential(*layers)
+        # CliffWalking batches of ten thousand transitions hold a few hundred distinct ones,
+        # so an ensemble evaluates each once: K members then cost about what one does. A
+        # single model keeps the dense pass, so its results stay bit for bit those of earlier
+        # versions (the same sums in another order differ in the last bits).
+        self.distinct_transitions = self.n_members > 1
         # Only plain Box observations are standardised: one-hot and 0/1 inputs are already
         # on a unit scale, images are scaled to [0, 1] by the encoder.
         self._normalized = isinstance(observation_space, gym.spaces.Box) and not is_image(
@@ -204,11 +209,6 @@ class RewardNet(nn.Module):
             if is_image(observation_space)
             else None
         )
-        # CliffWalking batches of ten thousand transitions hold a few hundred distinct ones,
-        # so an ensemble evaluates each once: K members then cost about what one does. A
-        # single model keeps the dense pass, so its results stay bit for bit those of earlier
-        # versions (the same sums in another order differ in the last bits).
-        self.distinct_transitions = self.n_members > 1
         self.register_buffer("obs_mean", torch.zeros(obs_width))
         self.register_buffer("obs_var", torch.ones(obs_width))
         self.register_buffer("obs_count", torch.zeros((), dtype=torch.float64))
