@@ -8,6 +8,8 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from trainer.env_flags import ENV_HELP, add_env_flags
+
 if TYPE_CHECKING:
     from trainer.bench.runner import Job
 
@@ -25,7 +27,7 @@ def register(subparsers: Any) -> None:
             "skipped), then write results.csv, table.md and PNG figures into --out."
         ),
     )
-    parser.add_argument("--env", required=True, help="env id, e.g. leopard/CliffWalking-v0")
+    parser.add_argument("--env", required=True, help=ENV_HELP)
     parser.add_argument(
         "--methods",
         default="leopard-prefs-pos",
@@ -51,7 +53,11 @@ def register(subparsers: Any) -> None:
         help="run on Ray: a cluster address, 'auto', or 'local'",
     )
     parser.add_argument("--out", type=Path, required=True, help="output directory")
-    parser.add_argument("--preset", default="paper", help="paper | paper-literal | reduced | smoke")
+    parser.add_argument(
+        "--preset",
+        default=None,
+        help="paper (default) | paper-literal | reduced | smoke | cpu; inferred for other envs",
+    )
     parser.add_argument(
         "--demos",
         type=Path,
@@ -77,6 +83,7 @@ def register(subparsers: Any) -> None:
         help="only rebuild the tables and figures from finished jobs",
     )
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    add_env_flags(parser, task=False)
     parser.set_defaults(handler=_run)
 
 
@@ -88,18 +95,18 @@ def sweep_jobs(args: argparse.Namespace, out: Path) -> list[Job]:
         ValueError: naming a bad argument.
     """
     from trainer.bench.methods import parse_methods
-    from trainer.bench.presets import bench_reward_training, get_preset, with_overrides
+    from trainer.bench.presets import bench_reward_training, with_overrides
     from trainer.bench.runner import make_jobs
     from trainer.config import parse_assignments
 
-    preset = get_preset(args.env, args.preset)
+    env, preset = sweep_preset(args)
     budget = with_overrides(preset.budget, **{name: getattr(args, name) for name in BUDGET_FLAGS})
     methods = [m.name for m in parse_methods(args.methods)]
     flags = parse_assignments(args.reward_training, flag="--reward-training")
     overrides = preset.reward_training | flags
-    bench_reward_training(args.env, overrides)  # rejects bad values now
+    bench_reward_training(env.id, overrides)  # rejects bad values now
     return make_jobs(
-        args.env,
+        env.id,
         methods,
         args.seeds or preset.seeds,
         budget,
@@ -107,11 +114,36 @@ def sweep_jobs(args: argparse.Namespace, out: Path) -> list[Job]:
         demos_dir=str(args.demos or out / "demos"),
         reward_training_overrides=tuple(overrides.items()),
         env_kwargs=tuple(preset.env_kwargs.items()),
+        env_source=tuple((k, v) for k, v in env.to_dict().items() if k not in ("id", "kwargs")),
         demonstrators=tuple(
             (polarity, table.model_dump()) for polarity, table in preset.demonstrators.items()
         ),
         device=args.device,
     )
+
+
+def sweep_preset(args: argparse.Namespace) -> tuple[Any, Any]:
+    """The env (`EnvRef`) and the preset: a paper env's named preset, or the ``inferred`` one
+    of any other env (made once here, so a bad ``--env`` is one line).
+
+    Raises:
+        ValueError: naming a bad argument.
+    """
+    from trainer.bench.presets import INFERRED, get_preset, inferred_preset
+    from trainer.envs.defaults import ENV_DEFAULTS
+    from trainer.envs.ref import EnvRef
+    from trainer.envs.resolve import parse_kwargs, resolve_env
+
+    if args.env in ENV_DEFAULTS and not (args.env_package or args.env_kwargs or args.horizon):
+        preset = get_preset(args.env, args.preset or "paper")
+        return EnvRef(args.env, preset.env_kwargs), preset
+    kwargs = parse_kwargs(args.env_kwargs)
+    env = resolve_env(args.env, package=args.env_package, kwargs=kwargs, horizon=args.horizon)
+    if args.env in ENV_DEFAULTS:
+        raise ValueError(f"{args.env} takes its presets' settings; leave out --env-kwargs")
+    if args.preset not in (None, INFERRED):
+        raise ValueError(f"{env.id} is not one of the paper's envs: its only preset is {INFERRED}")
+    return env, inferred_preset(env)
 
 
 def _run(args: argparse.Namespace) -> int:

@@ -23,6 +23,10 @@ envs x 256 steps) and a handful of feedback.
 (`_cpu`), for a whole MuJoCo sweep in about two hours; ``paper`` stays the paper's, for a GPU
 machine (``leopard bench --device cuda``).
 
+An env beyond the paper's has one preset, ``inferred`` (`inferred_preset`): the settings the
+trainer infers for it (README "Teach your own environment"), 256 preferences, 4 demonstrations
+and 4 seeds at most.
+
 ``paper-literal`` (CliffWalking) follows the paper's text wherever it speaks, where ``paper``
 keeps three settings this project chose after seeing runs fail (README, issue 21): one
 ``beta = 1`` for every feedback source (``paper`` has 0.1 for demonstrations), a goal the agent
@@ -43,7 +47,8 @@ from typing import Any
 from pydantic import Field, model_validator
 
 from trainer.config import PositiveInt, RewardTrainingConfig, StrictConfig, parse_config
-from trainer.envs.defaults import DemoDefaults, env_defaults
+from trainer.envs.defaults import ENV_DEFAULTS, DemoDefaults, env_defaults
+from trainer.envs.ref import EnvRef
 
 
 class Budget(StrictConfig):
@@ -197,6 +202,32 @@ def _paper_literal_cliff_walking(paper: Preset) -> Preset:
 PRESETS: dict[tuple[str, str], Preset] = _build()
 
 
+INFERRED = "inferred"  # the one preset of an env beyond the paper's
+INFERRED_MAX_FEEDBACK = (256, 4)  # max prefs, max demos (ours)
+INFERRED_SEEDS = 4
+
+
+def inferred_preset(env: EnvRef) -> Preset:
+    """The budget of an env beyond the paper's: its inferred settings (`trainer.env_settings`:
+    horizon, fragment length, rollout steps, 8 iterations), 256 preferences and 4
+    demonstrations at most (ours), 4 seeds."""
+    from trainer.env_settings import env_settings
+
+    settings = env_settings(env)
+    max_prefs, max_demos = INFERRED_MAX_FEEDBACK
+    budget = Budget(
+        horizon=settings.horizon,
+        fragment_length=settings.defaults["fragment_length"],
+        rollout_steps=settings.defaults["rollout_steps"],
+        iterations=settings.defaults["iterations"],
+        max_prefs=max_prefs,
+        max_demos=max_demos,
+    )
+    return Preset(
+        name=INFERRED, env_id=env.id, budget=budget, seeds=INFERRED_SEEDS, env_kwargs=env.kwargs
+    )
+
+
 def get_preset(env_id: str, name: str = "paper") -> Preset:
     """The preset ``name`` for ``env_id``; unknown pairs raise ValueError listing known ones."""
     try:
@@ -223,5 +254,6 @@ def bench_reward_training(env_id: str, overrides: Mapping[str, Any]) -> RewardTr
     Raises:
         ConfigError: naming an unknown or invalid setting.
     """
-    values = {**env_defaults(env_id).reward_training, **overrides}
+    table = ENV_DEFAULTS.get(env_id)
+    values = {**(table.reward_training if table else {}), **overrides}
     return parse_config(RewardTrainingConfig, values, where="--reward-training")

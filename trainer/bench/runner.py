@@ -42,6 +42,8 @@ class Job:
         reward_training_overrides: ``(setting, value)`` overrides of the env's reward-training
             settings (`trainer.bench.presets.bench_reward_training`).
         env_kwargs: ``(name, value)`` keyword arguments of the env (a preset's variant).
+        env_source: for an env beyond the paper's, where it comes from and its fixed horizon
+            (the `EnvRef` fields ``entry_point``, ``package``, ``horizon``, ``render_path``).
         demonstrators: ``(polarity, settings)`` replacing the env's demonstrator table
             (`trainer.envs.defaults.DemoDefaults` fields) for that polarity.
         device: torch device of the reward model and the agent (recorded, not a setting a
@@ -55,6 +57,7 @@ class Job:
     demos_dir: str = "demos"
     reward_training_overrides: tuple[tuple[str, Any], ...] = ()
     env_kwargs: tuple[tuple[str, Any], ...] = ()
+    env_source: tuple[tuple[str, Any], ...] = ()
     demonstrators: tuple[tuple[str, Any], ...] = ()
     device: str = "cpu"
 
@@ -66,6 +69,9 @@ class Job:
     @property
     def env(self) -> EnvRef:
         """The env this job runs in."""
+        if self.env_source:
+            described = {"id": self.env_id, "kwargs": dict(self.env_kwargs)}
+            return EnvRef.from_dict(described | dict(self.env_source))
         return EnvRef(self.env_id, dict(self.env_kwargs))
 
     def result_path(self, out_dir: Path) -> Path:
@@ -74,7 +80,9 @@ class Job:
 
     def describe(self) -> dict[str, Any]:
         """The job's configuration as JSON-ready data (stored in its result file)."""
-        return {
+        # Only envs beyond the paper's have a source: results of the others read as before.
+        source = {"env_source": dict(self.env_source)} if self.env_source else {}
+        return source | {
             "env_id": self.env_id,
             "method": self.method,
             "seed": self.seed,
