@@ -137,11 +137,12 @@ def test_leopard_up_teaches_an_env_beyond_the_paper(case: Case, tmp_path: Path) 
             feed = client.feedback(case.name, after=0, limit=1000)
             preferences = [i.preference for i in feed.items if i.preference is not None]
             arrays = client.get_trajectory_arrays(preferences[0].fragment_a.trajectory_id)
-            # From the episodes' starts, before any early end holds the picture still.
-            first, second = (
-                FragmentRef(trajectory_id=f.trajectory_id, start=0, length=f.length)
-                for f in (preferences[0].fragment_a, preferences[-1].fragment_b)
-            )
+            # From the episodes' starts, before any early end holds the picture still (or,
+            # within one trajectory, from its start and its end).
+            a, b = preferences[0].fragment_a, preferences[-1].fragment_b
+            first = FragmentRef(trajectory_id=a.trajectory_id, start=0, length=a.length)
+            start = case.horizon - b.length if b.trajectory_id == a.trajectory_id else 0
+            second = FragmentRef(trajectory_id=b.trajectory_id, start=start, length=b.length)
             client.create_query(case.name, first, second, priority=1.0)
         shown = clips_in_browser(f"http://127.0.0.1:{port}", tokens["labeller"], tmp_path)
     finally:
