@@ -93,6 +93,14 @@ def run_seed(env: EnvRef, seed: int, *, iterations: int, rollout_steps: int) -> 
         queries_per_iteration=32,
         fragment_length=min(32, env.horizon or 32),
     )
+    probe = env.make()
+    n_envs = agent_settings(env.id, probe.action_space).n_envs
+    probe.close()
+    if config.steps_per_iteration < n_envs * (env.horizon or 1):
+        raise SystemExit(
+            f"{env.id}: {config.steps_per_iteration} steps per phase complete no episode of "
+            f"{env.horizon} steps in each of {n_envs} envs; raise --steps-scale"
+        )
     random_return, leopard = leopard_arm(env, config)
     return Arms(random_return, leopard, true_reward_arm(env, config))
 

@@ -98,7 +98,8 @@ def serve(data_dir: Path, port: int) -> subprocess.Popen[bytes]:
 
 
 def clips_in_browser(server_url: str, token: str, tmp_path: Path) -> int:
-    """Open the labelling page; return how many distinct frames the clip image showed."""
+    """Open the labelling page; return how many distinct frames the clip image showed (the
+    buttons may come before the clips: MuJoCo draws slowly in software GL)."""
     import time
 
     with (
@@ -110,8 +111,8 @@ def clips_in_browser(server_url: str, token: str, tmp_path: Path) -> int:
         page.get_by_role("button", name="Left is better [1]").wait_for(timeout=120_000)
         image = page.locator("img[src^='blob:']").first
         seen = set()
-        deadline = time.monotonic() + 3.0
-        while time.monotonic() < deadline:
+        deadline = time.monotonic() + 120.0
+        while time.monotonic() < deadline and len(seen) < 3:
             seen.add(image.get_attribute("src"))
             time.sleep(0.05)
         return len(seen)
