@@ -167,6 +167,11 @@ def test_a_killed_server_is_restarted_and_an_answer_sent_meanwhile_is_stored_onc
     answer_queries(labeller, ["b", "b", "b"])  # the rest: the trainer must carry on with them
     wait_for(lambda: (stack.run_phase() or ("", 0))[1] >= 2, timeout=300, what="the next iteration")
 
+    # One line per iteration in the launcher's log; the wait for people is counted apart.
+    line = next(x for x in stack.log.read_text().splitlines() if "iteration 1/2: " in x)
+    assert line.startswith("[trainer]") and "true return" in line and "4 preferences" in line
+    assert "waited" in line and "trained" in line
+
     children = stack.pids()
     stack.process.kill()  # SIGKILL: no handler of the launcher runs
     stack.process.wait()

@@ -19,6 +19,7 @@ import json
 import logging
 import sys
 import threading
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -101,6 +102,8 @@ class TrainerDaemon:
         self.server = server
         self.status = status
         self.store = CheckpointStore(run_dir / "checkpoints")
+        # Seconds of the current iteration spent waiting for people (for the iteration's line).
+        self._phase_started, self._waited_s = time.monotonic(), 0.0
         latest = self.store.latest()
         if latest is not None:
             self._check_resumable(latest)
@@ -153,7 +156,9 @@ class TrainerDaemon:
         return 0 if phase is None else phase.target_timesteps
 
     def _on_event(self, event: LoopEvent, loop: LeopardLoop) -> None:
+        now = time.monotonic()
         if event == "preferences":
+            self._waited_s, self._phase_started = now - self._phase_started, now
             # The pool now holds the rollouts uploaded last round.
             self.pool_ids, self.new_ids = self.pool_ids + self.new_ids, []
             self.status.phase("training_reward", iteration=loop.iteration)
@@ -162,10 +167,11 @@ class TrainerDaemon:
             self.status.phase("training_agent", iteration=loop.iteration)
         else:  # "random_rollouts" or "agent": an iteration is complete
             if event == "agent":
-                self._record_iteration(loop)
+                self._record_iteration(loop, trained_s=now - self._phase_started)
             self._checkpoint()
             self.status.phase("uploading", iteration=loop.iteration)
             self._upload_new()
+            self._phase_started = time.monotonic()  # waiting for people starts now
             if loop.stop.is_set():
                 raise StopRequested(f"stopped after iteration {loop.iteration}")
 
@@ -179,7 +185,7 @@ class TrainerDaemon:
 
     # -- what is recorded --------------------------------------------------------------------
 
-    def _record_iteration(self, loop: LeopardLoop) -> None:
+    def _record_iteration(self, loop: LeopardLoop, *, trained_s: float) -> None:
         report = loop.reports[-1]
         losses = report.reward_training.losses
         # Steps of earlier iterations, from the history (which survives a resume).
@@ -193,8 +199,11 @@ class TrainerDaemon:
             "reward_stop_reason": report.reward_training.stop_reason,
             "true_return_mean": mean_return if np.isfinite(mean_return) else None,
             "episodes": len(report.agent_returns),
+            "waiting_seconds": round(self._waited_s, 3),
+            "training_seconds": round(trained_s, 3),
         }
         record |= {f"feedback_{name}": count for name, count in report.feedback_counts.items()}
+        logger.info("%s", _iteration_line(record, self.config.iterations))
         scalars = {k: float(v) for k, v in record.items() if isinstance(v, int | float)}
         self.status.record(record, scalars=scalars, step=report.iteration)
         # A thinned loss curve for the runs API; the full one goes to TensorBoard.
@@ -269,6 +278,21 @@ class TrainerDaemon:
         logger.info("resuming run %s from checkpoint %s", self.run, checkpoint.path.name)
         # The checkpoint precedes the upload: send again (same keys, so no duplicates).
         self._upload_new()
+
+
+def _iteration_line(record: dict[str, Any], iterations: int) -> str:
+    """One line per iteration for the log (`leopard up` shows it)."""
+    mean = record["true_return_mean"]
+    first, last = record["reward_loss_first"], record["reward_loss_last"]
+    loss = "no steps" if first is None else f"{first:.3f} -> {last:.3f}"
+    return (
+        f"iteration {record['iteration']}/{iterations}: true return "
+        f"{'unknown' if mean is None else f'{mean:.1f}'}, reward loss {loss} "
+        f"({record['reward_steps']} steps, {record['reward_stop_reason']}), answers used "
+        f"{record.get('feedback_preferences', 0)} preferences + "
+        f"{record.get('feedback_equal', 0)} equal, waited {record['waiting_seconds']:.1f} s, "
+        f"trained {record['training_seconds']:.1f} s"
+    )
 
 
 def _resume_settings(env: EnvRef, config: TrainerConfig) -> dict[str, Any]:
