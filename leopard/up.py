@@ -194,16 +194,37 @@ def server_healthy(url: str) -> bool:
         return False
 
 
+def bad_trainer_settings(args: argparse.Namespace) -> str | None:
+    """What the trainer would refuse in its own start-up checks (env, flags, budget), found
+    before any process starts; None when it would start."""
+    from trainer.config import ConfigError
+    from trainer.daemon.cli import SETTING_FLAGS
+    from trainer.daemon.preflight import StartupError
+    from trainer.daemon.startup import DaemonOptions, check_settings
+
+    flags = {name: getattr(args, name) for name in SETTING_FLAGS}
+    options = DaemonOptions(server="", token=None, env=args.env, flags=flags)
+    try:
+        check_settings(options)
+    except (StartupError, ConfigError) as error:
+        return str(error)
+    return None
+
+
 def run(args: argparse.Namespace) -> int:
     from server.dbcheck import DatabaseUnusable, check_database
     from server.migrate import upgrade
 
+    problem = bad_trainer_settings(args)
+    if problem is not None:
+        print(f"leopard up: error: {problem}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     args.data_dir.mkdir(parents=True, exist_ok=True)
     db_url = database_url(args)
     try:
         check_database(db_url)
     except DatabaseUnusable as error:
-        print(f"leopard up: {error}", file=sys.stderr)
+        print(f"leopard up: error: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
     upgrade(db_url)
     tokens = ensure_tokens(args.data_dir, db_url)

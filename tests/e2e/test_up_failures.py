@@ -28,6 +28,7 @@ import pytest
 from server.client import LeopardAPIError, LeopardClient, ServerUnavailable
 from tests.daemon.support import answer_queries
 from tests.e2e.test_up import alive, free_port, wait_for
+from trainer.daemon.runlock import lock_run_directory
 from webui.outbox import AnswerOutbox, PendingAnswer
 
 pytestmark = pytest.mark.e2e
@@ -137,6 +138,28 @@ def test_bad_input_stops_everything_with_one_line_and_exit_2(
     assert expected in err
     assert "restarting" not in stack.log.read_text()  # bad input is not retried
     assert stack.pid("ui") is None  # nothing started after the one that failed
+    assert not any(alive(pid) for pid in stack.pids())
+
+
+def test_a_trainer_refusing_to_start_stops_the_launcher_at_once(
+    tmp_path: Path, stacks: list[Up]
+) -> None:
+    """The trainer's exit 2 (here: its run is locked, as by an orphan of an earlier `up`)
+    is bad input the trainer alone can see: no restart, no UI, the trainer's line, exit 2."""
+    data_dir = tmp_path / "data"
+    holder = lock_run_directory(data_dir / "runs" / "CliffWalking-v0-s0", "CliffWalking-v0-s0")
+    try:
+        stack = Up(data_dir)
+        stacks.append(stack)
+        code, err = stack.finish()
+    finally:
+        holder.close()
+    assert code == 2, err
+    assert err.strip().splitlines() == [err.strip()]
+    assert err.startswith("leopard trainer: error: run 'CliffWalking-v0-s0'")
+    log = stack.log.read_text()
+    assert "trainer stopped on bad input" in log and "restarting" not in log
+    assert stack.pid("server") is not None and stack.pid("ui") is None
     assert not any(alive(pid) for pid in stack.pids())
 
 

@@ -27,7 +27,7 @@ from trainer.daemon.preflight import StartupError, check_token, ensure_env
 from trainer.daemon.retry import call_with_retry
 from trainer.daemon.runlock import lock_run_directory
 from trainer.daemon.server_source import ServerFeedback
-from trainer.envs import array_spec, env_defaults
+from trainer.envs import EnvDefaults, array_spec, env_defaults
 from trainer.envs.ref import EnvRef
 from trainer.interrupt import StopRequested
 from trainer.zoo import zoo_entry
@@ -100,23 +100,8 @@ def prepare(options: DaemonOptions, stop: threading.Event) -> Prepared:
         StartupError | ConfigError: one line saying what to fix.
         StopRequested: stopped while waiting for the server to come up.
     """
-    try:
-        defaults = env_defaults(options.env)
-    except ValueError as error:
-        raise StartupError(str(error)) from error
-    env, env_name = EnvRef(options.env), options.env
-    config = load_trainer_config(
-        options.config_path,
-        defaults={
-            "iterations": defaults.iterations,
-            "rollout_steps": defaults.rollout_steps,
-            "fragment_length": defaults.fragment_length,
-            # The env's own reward-training settings, as in the benchmark.
-            "reward_training": dict(defaults.reward_training),
-        },
-        flags=options.flags,
-    )
-    check_budget(env, config, horizon=defaults.horizon)
+    defaults, env, config = check_settings(options)
+    env_name = options.env
     if not options.token:
         raise StartupError("no token: pass --token or set LEOPARD_TOKEN")
     check_server_url(options.server)
@@ -144,6 +129,33 @@ def prepare(options: DaemonOptions, stop: threading.Event) -> Prepared:
         client, env=env_name, run=run, retry=config.retry, rng=jitter, stop=stop
     )
     return Prepared(config, env, env_name, run, run_dir, client, server, options.progress, run_lock)
+
+
+def check_settings(options: DaemonOptions) -> tuple[EnvDefaults, EnvRef, TrainerConfig]:
+    """The checks that need no server (env, config file, flags, budget); `leopard up` makes
+    them too, before it starts anything.
+
+    Raises:
+        StartupError | ConfigError: one line saying what to fix.
+    """
+    try:
+        defaults = env_defaults(options.env)
+    except ValueError as error:
+        raise StartupError(str(error)) from error
+    env = EnvRef(options.env)
+    config = load_trainer_config(
+        options.config_path,
+        defaults={
+            "iterations": defaults.iterations,
+            "rollout_steps": defaults.rollout_steps,
+            "fragment_length": defaults.fragment_length,
+            # The env's own reward-training settings, as in the benchmark.
+            "reward_training": dict(defaults.reward_training),
+        },
+        flags=options.flags,
+    )
+    check_budget(env, config, horizon=defaults.horizon)
+    return defaults, env, config
 
 
 def check_server_url(url: str) -> None:
