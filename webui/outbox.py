@@ -14,7 +14,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from server.client import LeopardAPIError, LeopardClient, ServerUnavailable
-from server.schemas import Choice, QueryLease
+from server.schemas import AnswerPublic, Choice
 
 RETRY_SECONDS = 1.0
 ALREADY_ANSWERED = "you already answered"
@@ -64,11 +64,11 @@ class AnswerOutbox:
         with self._lock:
             return len(self._pending)
 
-    def send(self, answer: PendingAnswer) -> QueryLease | None:
+    def send(self, answer: PendingAnswer) -> AnswerPublic:
         """Send ``answer`` now, asking for the next lease; keep it if the server is away.
 
         Returns:
-            The next lease, or None (none left, or the answer is kept for later).
+            The stored answer; its ``next`` is the next lease, or None when none is left.
 
         Raises:
             LeopardAPIError: the server refused the answer (a 4xx).
@@ -85,7 +85,7 @@ class AnswerOutbox:
                 raise
             self._keep(answer)
             raise
-        return reply.next
+        return reply
 
     def close(self) -> None:
         self._closed.set()

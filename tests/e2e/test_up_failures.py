@@ -177,13 +177,15 @@ def test_a_killed_server_is_restarted_and_an_answer_sent_meanwhile_is_stored_onc
     assert server is not None and trainer is not None and ui is not None
 
     os.kill(server, signal.SIGKILL)
-    outbox = AnswerOutbox(lambda: labeller, pytest.fail, retry_seconds=0.5)
+    refused: list[Exception] = []
+    outbox = AnswerOutbox(lambda: labeller, refused.append, retry_seconds=0.5)
     with pytest.raises(ServerUnavailable):
         outbox.send(PendingAnswer(lease.query_id, "a", 2.0))
     wait_for(lambda: stack.pid("server") != server, timeout=60, what="the server's restart")
     wait_for(lambda: outbox.pending == 0, timeout=60, what="the kept answer to be stored")
     query = lease.query_id
     assert rows(stack.data_dir, f"SELECT choice FROM answers WHERE query_id = {query}") == [("a",)]
+    assert refused == []  # stored once, never refused
     assert stack.pid("trainer") == trainer and stack.pid("ui") == ui  # both carried on
     assert alive(trainer) and alive(ui)
 
