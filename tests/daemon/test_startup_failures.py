@@ -9,12 +9,13 @@ from __future__ import annotations
 
 import socket
 import subprocess
+import sys
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 
-from tests.daemon.support import TINY, Daemons, trainer_command, wait_for_phase
+from tests.daemon.support import ENV, TINY, Daemons, trainer_command, wait_for_phase
 from tests.support.server_process import ServerProcess, free_port
 from trainer.daemon.runlock import lock_run_directory
 
@@ -102,3 +103,20 @@ def test_a_second_trainer_on_a_running_run_exits_2(server: ServerProcess, tmp_pa
         assert first.process.poll() is None  # the first one carries on
     finally:
         daemons.kill_all()
+
+
+def test_a_refusal_loads_neither_torch_nor_sb3(listener: socket.socket, tmp_path: Path) -> None:
+    """The start-up checks come before the heavy imports, so a mistake costs about a second."""
+    script = (
+        "import sys\n"
+        "from trainer.daemon.startup import DaemonOptions, main\n"
+        f"options = DaemonOptions(server={url_of(listener)!r}, token='t', env='{ENV}', "
+        f"data_dir=__import__('pathlib').Path({str(tmp_path)!r}), flags={{'rollout_steps': 9}})\n"
+        "code = main(options)\n"
+        "print(code, 'torch' in sys.modules, 'stable_baselines3' in sys.modules)\n"
+    )
+    result = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, timeout=120, check=False
+    )
+    assert result.stdout.split() == ["2", "False", "False"], result.stderr
+    assert "fewer than one episode" in result.stderr

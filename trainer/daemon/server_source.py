@@ -18,7 +18,7 @@ import logging
 import threading
 import time
 from collections.abc import Callable, Sequence
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
 
@@ -30,13 +30,15 @@ from trainer.daemon.ledger import RETRACTED, FeedbackLedger, StoredPreference
 from trainer.daemon.retry import RetryPolicy, call_with_retry
 from trainer.daemon.status import StatusReporter
 from trainer.interrupt import StopRequested
-from trainer.query_selection import Pair, QuerySelection
 from trainer.types import DemonstrationSet, Fragment, Polarity, Preference, Ranking, Trajectory
+
+if TYPE_CHECKING:  # trainer.query_selection imports torch: not before the start-up checks
+    from trainer.query_selection import Pair, QuerySelection
 
 T = TypeVar("T")
 FragmentOnServer = tuple[int, int, int]  # (trajectory id, start, length)
 Progress = Callable[[float, str], None]
-PairScorer = Callable[[Sequence[Trajectory], Sequence[Pair]], Sequence[float]]
+PairScorer = Callable[[Sequence[Trajectory], Sequence["Pair"]], Sequence[float]]
 
 logger = logging.getLogger(__name__)
 
