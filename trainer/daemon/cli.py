@@ -7,9 +7,13 @@ instant.
 from __future__ import annotations
 
 import argparse
+import logging
 import os
+import sys
 from pathlib import Path
 from typing import Any
+
+from trainer.env_flags import ENV_HELP, add_env_flags
 
 
 def register(subparsers: Any) -> None:
@@ -31,7 +35,7 @@ def register(subparsers: Any) -> None:
         default=os.environ.get("LEOPARD_TOKEN"),
         help="trainer or admin token (default: $LEOPARD_TOKEN)",
     )
-    parser.add_argument("--env", required=True, help="leopard env id, e.g. leopard/CliffWalking-v0")
+    parser.add_argument("--env", required=True, help=ENV_HELP)
     parser.add_argument("--run", help="run name (default: <env>-s<seed>)")
     parser.add_argument("--config", type=Path, help="TOML or YAML config file")
     parser.add_argument(
@@ -50,6 +54,7 @@ def register(subparsers: Any) -> None:
         "--no-progress", dest="progress", action="store_false", help="no terminal bar"
     )
     add_setting_flags(parser)
+    add_env_flags(parser)
     parser.set_defaults(handler=_run)
 
 
@@ -69,6 +74,7 @@ SETTING_FLAGS = (
     "wait_min_answers",
     "wait_interval_seconds",
     "wait_poll_seconds",
+    "wait_server_seconds",
 )
 
 
@@ -103,6 +109,11 @@ def add_setting_flags(parser: argparse.ArgumentParser) -> None:
     settings.add_argument(
         "--wait-poll-seconds", type=float, help="[wait] poll_seconds: seconds between polls"
     )
+    settings.add_argument(
+        "--wait-server-seconds",
+        type=float,
+        help="[wait] server_seconds: start-up gives up on a server it never reached after this",
+    )
 
 
 def setting_arguments(args: argparse.Namespace) -> list[str]:
@@ -129,5 +140,15 @@ def _run(args: argparse.Namespace) -> int:
         register=args.register,
         progress=args.progress,
         flags={name: getattr(args, name) for name in SETTING_FLAGS},
+        env_package=args.env_package,
+        env_kwargs=args.env_kwargs,
+        horizon=args.horizon,
+        task=args.task,
     )
-    return main(options)
+    code = main(options)
+    # Everything is written (checkpoint, status, TensorBoard). Tearing down the interpreter
+    # with torch and SB3 loaded takes seconds on a busy machine, and a stop must be quick.
+    logging.shutdown()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
