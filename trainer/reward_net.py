@@ -278,29 +278,32 @@ class RewardNet(nn.Module):
         """
         obs, act, next_obs = (x.to(self.device) for x in (obs, act, next_obs))
         if self.distinct_transitions and self._discrete:
-            codes = (obs.long() * self._n_act + act.long()) * self._n_obs + next_obs.long()
-            distinct, inverse = torch.unique(codes, return_inverse=True)
-            obs_d, rest = (
-                distinct // (self._n_act * self._n_obs),
-                distinct % (self._n_act * self._n_obs),
-            )
-            act_d, next_d = rest // self._n_obs, rest % self._n_obs
-            return self._dense_member_rewards(obs_d, act_d, next_d)[:, inverse]
+            return self._distinct_member_rewards(obs, act, next_obs)
         return self._dense_member_rewards(obs, act, next_obs)
+
+    def _distinct_member_rewards(
+        self, obs: torch.Tensor, act: torch.Tensor, next_obs: torch.Tensor
+    ) -> torch.Tensor:
+        # One integer per (s, a, s'): unique on integers is far cheaper than on rows.
+        spaces = (self.observation_space, self.action_space, self.observation_space)
+        starts = [int(space.start) for space in spaces]  # type: ignore[attr-defined]
+        sizes = [int(space.n) for space in spaces]  # type: ignore[attr-defined]
+        code = torch.zeros(len(obs), dtype=torch.int64, device=obs.device)
+        for values, start, size in zip((obs, act, next_obs), starts, sizes, strict=True):
+            code = code * size + (values.long().reshape(-1) - start)
+        distinct, inverse = torch.unique(code, return_inverse=True)
+        parts = []
+        for start, size in zip(reversed(starts), reversed(sizes), strict=True):
+            parts.append(distinct % size + start)
+            distinct = distinct // size
+        next_d, act_d, obs_d = parts
+        return self._dense_member_rewards(obs_d, act_d, next_d)[:, inverse]
 
     @property
     def _discrete(self) -> bool:
         return isinstance(self.observation_space, gym.spaces.Discrete) and isinstance(
             self.action_space, gym.spaces.Discrete
         )
-
-    @property
-    def _n_obs(self) -> int:
-        return _space_width(self.observation_space)
-
-    @property
-    def _n_act(self) -> int:
-        return _space_width(self.action_space)
 
     def _dense_member_rewards(
         self, obs: torch.Tensor, act: torch.Tensor, next_obs: torch.Tensor
