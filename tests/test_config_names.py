@@ -41,6 +41,7 @@ SAMPLES: dict[str, Any] = {
     "wait_min_answers": 4,
     "wait_interval_seconds": 7.5,
     "wait_poll_seconds": 0.5,
+    "wait_server_seconds": 2.5,
 }
 
 

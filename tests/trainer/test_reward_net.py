@@ -90,5 +90,5 @@ def test_bad_config_and_batches_raise() -> None:
         RewardNetConfig(inputs=())
     with pytest.raises(ValueError, match="at least one trajectory"):
         TransitionBatch.from_trajectories([])
-    with pytest.raises(TypeError, match="only Box and Discrete"):
-        RewardNet(gym.spaces.MultiBinary(3), BOX_ACT)
+    with pytest.raises(TypeError, match="MultiBinary spaces are supported, got Text"):
+        RewardNet(gym.spaces.Text(3), BOX_ACT)  # Dict and Tuple reach it flattened
