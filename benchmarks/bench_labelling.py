@@ -1,15 +1,22 @@
-"""Label round trip (lease + answer) against a real server process on a SQLite file.
+"""Label round trip (lease + answer) against a real server process, on SQLite or PostgreSQL.
 
 The load generator runs in a second process (``multiprocessing``, spawn) with one keep-alive
 ``http.client`` connection per simulated labeller, so the client adds as little as possible.
 
-- saturated: 8 closed-loop labellers for ``--seconds``; answers/s divided by the requests/s
-  of ``GET /api/v1/health`` (a trivial route of the same server) measured by the same load
-  generator in the same run, right before.
+- saturated: ``--labellers`` (8) closed-loop labellers for ``--seconds``; answers/s divided by
+  the requests/s of ``GET /api/v1/health`` (a trivial route of the same server) measured by the
+  same load generator in the same run, interleaved.
 - realistic: open loop, 50 labellers each answering every 2 s (25 answers/s) for
   ``--open-seconds``; latency percentiles of each lease+answer round trip, and errors.
+- ``--workers 1,4``: the saturated phase once per worker count (``leopard server --workers``),
+  each on a fresh database, and the ratio of their answers/s.
 
-Usage: ``python benchmarks/bench_labelling.py [--seconds 10] [--open-seconds 60]``
+``--backend postgresql`` makes a fresh database on the cluster named by
+``LEOPARD_TEST_DATABASE_URL`` (as the tests do) and prints its ``synchronous_commit`` and
+``fsync`` settings beside the figures.
+
+Usage: ``python benchmarks/bench_labelling.py [--seconds 10] [--open-seconds 60]
+[--backend sqlite|postgresql] [--labellers 8] [--workers 1]``
 """
 
 from __future__ import annotations
@@ -28,7 +35,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from sqlalchemy import insert
+from sqlalchemy import insert, text
 
 from server.db import Database
 from server.models import Env, Fragment, Query
@@ -141,7 +148,7 @@ def load_generator(port: int, tokens: list[str], args: dict[str, Any], out: Any)
     Ping and label phases alternate in one-second slices so that whatever else the machine is
     doing weighs on both sides of the ratio alike.
     """
-    closed = tokens[:8]
+    closed = tokens[: args["labellers"]]
     _closed_loop(port, closed, 0.5, "ping")  # warm-up: connections, token cache
     _closed_loop(port, closed, 0.5, "label")
     counts = dict.fromkeys(["ping", "label", "label-next"], 0)
@@ -150,7 +157,7 @@ def load_generator(port: int, tokens: list[str], args: dict[str, Any], out: Any)
             counts[work] += _closed_loop(port, closed, 1.0, work)
     result: dict[str, Any] = {"counts": counts}
     if args["open_seconds"] > 0:
-        result |= _open_loop(port, tokens[8:], args["open_seconds"], period=2.0)
+        result |= _open_loop(port, tokens[args["labellers"] :], args["open_seconds"], period=2.0)
     out.put(result)
 
 
@@ -184,6 +191,74 @@ def percentile(values: list[float], q: float) -> float:
     return ordered[min(len(ordered) - 1, round(q * (len(ordered) - 1)))]
 
 
+def _durability(db_url: str) -> str:
+    """What a commit waits for on this database (printed beside the figures)."""
+    database = Database(db_url)
+    try:
+        with database.engine.connect() as connection:
+            if database.is_sqlite:
+                mode = connection.execute(text("PRAGMA journal_mode")).scalar()
+                return f"SQLite journal_mode={mode}, synchronous=NORMAL"
+            synchronous = connection.execute(text("SHOW synchronous_commit")).scalar()
+            fsync = connection.execute(text("SHOW fsync")).scalar()
+            return f"PostgreSQL synchronous_commit={synchronous}, fsync={fsync}"
+    finally:
+        database.dispose()
+
+
+def measure(args: argparse.Namespace, workers: int, open_seconds: float) -> dict[str, Any]:
+    """Start a server with ``workers`` processes on a fresh database and run the load on it."""
+    with (
+        tempfile.TemporaryDirectory() as directory,
+        temporary_database(Path(directory), kind=args.backend) as url,
+        running_server(url, workers=workers) as server,
+    ):
+        trainer = server.client("trainer")
+        trainer.create_env(ENV, SPEC, fragment_length=8)
+        stored = trainer.upload_trajectory(ENV, trajectory(20))
+        _seed_queries(url, stored.id, args.queries)
+        tokens = [server.token("labeller") for _ in range(args.labellers + 50)]
+        context = multiprocessing.get_context("spawn")
+        out = context.Queue()
+        options = {"seconds": args.seconds, "open_seconds": open_seconds}
+        process = context.Process(
+            target=load_generator,
+            args=(server.port, tokens, options | {"labellers": args.labellers}, out),
+        )
+        process.start()
+        result: dict[str, Any] = out.get()
+        process.join()
+        result["durability"] = _durability(url)
+    return result
+
+
+def report(args: argparse.Namespace, workers: int, result: dict[str, Any]) -> float:
+    """Print one run's figures; return its lease + answer rate."""
+    rates = {work: count / args.seconds for work, count in result["counts"].items()}
+    pings, answers, chained = rates["ping"], rates["label"], rates["label-next"]
+    print(
+        f"{args.backend}, {workers} worker(s) ({result['durability']}), saturated, "
+        f"{args.labellers} closed-loop labellers, {args.seconds} s of each, interleaved:"
+    )
+    print(f"  GET /health: {pings:.0f} requests/s")
+    print(f"  lease + answer (2 calls): {answers:.0f} answers/s, ratio {answers / pings:.3f}")
+    print(
+        f"  answer with lease_next (1 call per answer): {chained:.0f} answers/s, "
+        f"ratio {chained / pings:.3f} (goal >= 0.45 on SQLite, >= 0.35 on PostgreSQL)"
+    )
+    if "latencies" in result:
+        latencies = [1000 * v for v in result["latencies"]]
+        print(
+            f"  open loop 25 answers/s for {args.open_seconds:.0f} s: {len(latencies)} round "
+            f"trips, p50 {statistics.median(latencies):.1f} ms, "
+            f"p99 {percentile(latencies, 0.99):.1f} ms, max {max(latencies):.1f} ms, "
+            f"errors {len(result['errors'])} (goal p99 <= 25 ms)"
+        )
+        for error in result["errors"][:5]:
+            print("  error:", error)
+    return answers
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=int, default=10, help="seconds of pings and of labels")
@@ -191,49 +266,24 @@ def main() -> None:
         "--open-seconds", type=float, default=60.0, help="open-loop phase (0: skip)"
     )
     parser.add_argument("--queries", type=int, default=60_000, help="queries seeded in the pool")
-    args = parser.parse_args()
-    with (
-        tempfile.TemporaryDirectory() as directory,
-        temporary_database(Path(directory)) as url,
-        running_server(url) as server,
-    ):
-        trainer = server.client("trainer")
-        trainer.create_env(ENV, SPEC, fragment_length=8)
-        stored = trainer.upload_trajectory(ENV, trajectory(20))
-        _seed_queries(url, stored.id, args.queries)
-        tokens = [server.token("labeller") for _ in range(8 + 50)]
-        context = multiprocessing.get_context("spawn")
-        out = context.Queue()
-        process = context.Process(
-            target=load_generator,
-            args=(
-                server.port,
-                tokens,
-                {"seconds": args.seconds, "open_seconds": args.open_seconds},
-                out,
-            ),
-        )
-        process.start()
-        result = out.get()
-        process.join()
-    rates = {work: count / args.seconds for work, count in result["counts"].items()}
-    pings, answers, chained = rates["ping"], rates["label"], rates["label-next"]
-    print(f"saturated, 8 closed-loop labellers, {args.seconds} s of each, interleaved:")
-    print(f"  GET /health: {pings:.0f} requests/s")
-    print(f"  lease + answer (2 calls): {answers:.0f} answers/s, ratio {answers / pings:.3f}")
-    print(
-        f"  answer with lease_next (1 call per answer): {chained:.0f} answers/s, "
-        f"ratio {chained / pings:.3f} (goal >= 0.35)"
+    parser.add_argument("--backend", choices=["sqlite", "postgresql"], default="sqlite")
+    parser.add_argument("--labellers", type=int, default=8, help="closed-loop labellers")
+    parser.add_argument(
+        "--workers", default="1", help="server processes; a list (1,4) compares them"
     )
-    if args.open_seconds > 0:
-        latencies = [1000 * v for v in result["latencies"]]
+    args = parser.parse_args()
+    counts = [int(part) for part in args.workers.split(",")]
+    if any(count < 1 for count in counts):
+        parser.error("--workers takes counts >= 1, e.g. 1 or 1,4")
+    answered = []
+    for index, workers in enumerate(counts):
+        open_seconds = args.open_seconds if index == 0 else 0.0  # the open loop once
+        answered.append(report(args, workers, measure(args, workers, open_seconds)))
+    if len(counts) > 1:
         print(
-            f"open loop 25 answers/s for {args.open_seconds:.0f} s: {len(latencies)} round trips, "
-            f"p50 {statistics.median(latencies):.1f} ms, p99 {percentile(latencies, 0.99):.1f} ms, "
-            f"max {max(latencies):.1f} ms, errors {len(result['errors'])} (goal p99 <= 25 ms)"
+            f"lease + answer with {counts[-1]} workers / {counts[0]} worker(s): "
+            f"{answered[-1] / answered[0]:.2f}x"
         )
-        for error in result["errors"][:5]:
-            print("  error:", error)
 
 
 if __name__ == "__main__":

@@ -68,6 +68,14 @@ _LEASE_SQL = {
     for by_env in (False, True)
     for by_run in (False, True)
 }
+# PostgreSQL, when every candidate was skipped as locked: wait for those row locks instead.
+_WAITING_SQL = {
+    (by_env, by_run): _select(
+        "queries q", _CANDIDATE_CONDITION, by_env=by_env, by_run=by_run, lock="FOR UPDATE OF q"
+    )
+    for by_env in (False, True)
+    for by_run in (False, True)
+}
 _ENV_ID = SQL("SELECT id FROM envs WHERE name = :name")
 _UPSERT_LEASE = SQL(
     "INSERT INTO leases (query_id, labeller_id, expires_at) VALUES (:query_id, :me, :expires_at) "
@@ -129,7 +137,7 @@ async def lease_query(
         if env is None:
             raise NotFound(f"unknown env {env_name!r}; register it first with POST /api/v1/envs")
         env_id = env[0]
-    return await _lease(cursor, labeller_id, env_id, run, seconds, now)
+    return await _lease(cursor, labeller_id, env_id, run, seconds, now, may_wait=True)
 
 
 async def _lease(
@@ -139,7 +147,11 @@ async def _lease(
     run: str | None,
     seconds: float,
     now: float,
+    *,
+    may_wait: bool = False,
 ) -> QueryLease | None:
+    """The lease itself; ``may_wait`` only where the transaction holds no row lock yet (so
+    waiting for another's cannot deadlock)."""
     params: dict[str, Any] = {"me": labeller_id, "now": now, "env_id": env_id, "run": run}
     params["expires_at"] = now + seconds
     held, candidate = _LEASE_SQL[(cursor.dialect, env_id is not None, run is not None)]
@@ -153,11 +165,19 @@ async def _lease(
             await cursor.run(_UPSERT_LEASE, params | {"query_id": row[0]})
         return None if row is None else _as_lease(row, now + seconds)
     skip: list[int] = []
-    while (row := await cursor.one(candidate, params | {"skip": skip})) is not None:
+    while True:
+        row = await cursor.one(candidate, params | {"skip": skip})
+        if row is None and may_wait and not skip:
+            # Every candidate is row-locked by labellers leasing it right now. A query that
+            # wants several answers may still have room for this one once they commit:
+            # "nothing to label" would be wrong, so wait for their (short) transactions.
+            waiting = _WAITING_SQL[(env_id is not None, run is not None)]
+            row = await cursor.one(waiting, params)
+        if row is None:
+            return None
         if await cursor.one(_INSERT_LEASE_IF_ROOM, params | {"query_id": row[0]}) is not None:
             return _as_lease(row, now + seconds)
         skip.append(row[0])  # filled by a lease that committed while this statement ran
-    return None
 
 
 def _as_lease(row: Any, expires_at: float) -> QueryLease:

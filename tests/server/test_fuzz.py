@@ -19,7 +19,9 @@ CONFIG = Path(__file__).with_name("schemathesis.toml")
 EXAMPLES_PER_OPERATION = 8  # with the coverage phase's own cases: about 2,000 requests in all
 
 
-def test_every_operation_passes_every_schemathesis_check(leopard_server: ServerProcess) -> None:
+def test_every_operation_passes_every_schemathesis_check(
+    leopard_server: ServerProcess, tmp_path: Path
+) -> None:
     trainer = leopard_server.client("trainer")
     env = new_env(trainer)
     stored = trainer.upload_trajectory(env, trajectory(20))
@@ -38,7 +40,9 @@ def test_every_operation_passes_every_schemathesis_check(leopard_server: ServerP
         "--header",
         f"Authorization: Bearer {leopard_server.tokens['admin']}",
     ]
-    done = subprocess.run(command, capture_output=True, text=True, timeout=900, check=False)
+    done = subprocess.run(  # in tmp_path: st keeps a cache in its working directory
+        command, cwd=tmp_path, capture_output=True, text=True, timeout=900, check=False
+    )
     report = done.stdout + done.stderr
     assert done.returncode == 0, report[-12_000:]
     selected, tested = (
