@@ -33,12 +33,15 @@ SAMPLES: dict[str, Any] = {
     "queries_per_iteration": 5,
     "fragment_length": 8,
     "newest_fraction": 0.25,
+    "query_selection": "entropy",
+    "candidate_factor": 3,
     "n_envs": 2,
     "device": "cpu:0",
     "wait_mode": "schedule",
     "wait_min_answers": 4,
     "wait_interval_seconds": 7.5,
     "wait_poll_seconds": 0.5,
+    "wait_server_seconds": 2.5,
 }
 
 

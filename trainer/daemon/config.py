@@ -11,12 +11,14 @@ are `trainer.config.LoopConfig`'s fields, plus ``[wait]`` and ``[retry]``; each 
     fragment_length = 16
     newest_fraction = 0.5         # probability a fragment comes from the newest rollouts
     device = "cpu"                # the reward model's and the agent's torch device
+    horizon = 200                 # envs beyond the paper's: fixed episode length (--horizon)
 
     [wait]                        # when to stop waiting for people
     mode = "answers"              # "answers": at least min_answers new answers; "schedule"
     min_answers = 16
     interval_seconds = 600.0      # "schedule": proceed this long after the queries went out
     poll_seconds = 2.0            # sleep between two polls of the feedback feed
+    server_seconds = 10.0         # start-up gives up on a server it never reached after this
 
     [retry]                       # backoff while the server is away (trainer.daemon.retry)
     initial = 0.5
@@ -33,7 +35,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import Field
 
@@ -58,12 +60,15 @@ class WaitPolicy(StrictConfig):
         min_answers: K of the ``"answers"`` mode.
         interval_seconds: the period of the ``"schedule"`` mode.
         poll_seconds: sleep between polls of the feedback feed (the daemon never spins).
+        server_seconds: how long start-up keeps trying a server it has never reached before
+            it gives up (exit 2); once reached, a server that goes away is waited for forever.
     """
 
     mode: Literal["answers", "schedule"] = "answers"
     min_answers: int = Field(default=16, ge=0)
     interval_seconds: NonNegativeFloat = 600.0
     poll_seconds: PositiveFloat = 2.0
+    server_seconds: NonNegativeFloat = 10.0
 
 
 class TrainerConfig(LoopConfig):
@@ -72,6 +77,9 @@ class TrainerConfig(LoopConfig):
 
     wait: WaitPolicy = WaitPolicy()
     retry: RetryPolicy = RetryPolicy()
+    # The fixed episode length of an env beyond the paper's (``--horizon``); read before the env
+    # is made, since the env's settings depend on it. None: the env's max_episode_steps.
+    horizon: Annotated[int, Field(ge=1)] | None = None
 
 
 # Flags named ``wait_<key>`` set ``<key>`` of the [wait] table.
