@@ -24,7 +24,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     parser.add_argument(
         "--token",
         default=os.environ.get("LEOPARD_TOKEN"),
-        help="labeller token for browsers that have none remembered (default: $LEOPARD_TOKEN)",
+        help="labeller token for browsers on this machine that have none remembered; others "
+        "sign in with their own (default: $LEOPARD_TOKEN)",
     )
     parser.add_argument(
         "--cache-dir", type=Path, default=None, help="where rendered clips are kept"
