@@ -10,8 +10,14 @@ server's labeller statistics report the median).
 Two UIs run in the same command, one after the other, each on its own fresh server and empty
 clip cache: the baseline renders each pair when it is leased (``--ahead 0``), the UI as shipped
 looks ahead and renders the next pairs in the background (``--ahead 3``). Prints p50/p95 of both
-and their ratio (goal: p95 <= 150 ms). Run:
-``MUJOCO_GL=egl python benchmarks/bench_ui_latency.py [--answers 20] [--think 2.0]``.
+and their ratio (goal: p95 <= 150 ms).
+
+Page load to the first playable pair, with a queue waiting (goal <= 1 s): the shipped UI's page
+is opened ``--loads`` times (a fresh page each time, Python's clock from ``goto`` until a pair's
+caption and picture show), the first with an empty clip cache, the rest after it (the pair is
+cached on disk then, as for any labeller who opens the page after the look-ahead rendered it).
+Run: ``MUJOCO_GL=egl python benchmarks/bench_ui_latency.py [--answers 20] [--think 2.0]
+[--loads 5]``; say the machine's load (``uptime``) beside the figures.
 """
 
 from __future__ import annotations
@@ -49,8 +55,29 @@ async (label) => {
 """
 
 
-def measure(env: str, *, ahead: int, answers: int, think: float, browser: Any) -> np.ndarray:
-    """Milliseconds from each click to the next pair showing, for a UI with ``ahead``."""
+FIRST_PAIR = """
+() => document.querySelector('[data-query]') && document.querySelector("img[src^='blob:']")
+"""
+
+
+def page_loads(url: str, *, loads: int, browser: Any) -> np.ndarray:
+    """Milliseconds from opening the page to the first pair playing, for ``loads`` fresh pages."""
+    times = []
+    for _ in range(loads):
+        page = browser.new_page(viewport={"width": 1400, "height": 900})
+        started = time.perf_counter()
+        page.goto(url)
+        page.wait_for_function(FIRST_PAIR, timeout=120_000, polling="raf")
+        times.append(1000 * (time.perf_counter() - started))
+        page.close()
+    return np.asarray(times)
+
+
+def measure(
+    env: str, *, ahead: int, answers: int, think: float, browser: Any, loads: int = 0
+) -> tuple[np.ndarray, np.ndarray]:
+    """Milliseconds from each click to the next pair showing, for a UI with ``ahead``; and
+    from opening the page to the first pair, ``loads`` times (before any answer)."""
     with tempfile.TemporaryDirectory() as directory:
         root = Path(directory)
         with temporary_database(root) as url, running_server(url) as server:
@@ -58,6 +85,7 @@ def measure(env: str, *, ahead: int, answers: int, think: float, browser: Any) -
             make_queries(server.client("trainer"), env, answers + 2)
             token = server.tokens["labeller"]
             with running_ui(server.url, root / "cache", token=token, ahead=ahead) as ui:
+                opened = page_loads(ui.url, loads=loads, browser=browser)
                 page = browser.new_page(viewport={"width": 1400, "height": 1000})
                 page.goto(ui.url)
                 page.get_by_role("button", name=LEFT).wait_for(timeout=120_000)
@@ -66,7 +94,7 @@ def measure(env: str, *, ahead: int, answers: int, think: float, browser: Any) -
                     time.sleep(think)
                     waits.append(page.evaluate(MEASURE, LEFT))
                 page.close()
-    return np.asarray(waits)
+    return np.asarray(waits), opened
 
 
 def main() -> None:
@@ -74,14 +102,21 @@ def main() -> None:
     parser.add_argument("--env", default="leopard/HalfCheetah-v4")
     parser.add_argument("--answers", type=int, default=20)
     parser.add_argument("--think", type=float, default=2.0, help="seconds before each answer")
+    parser.add_argument("--loads", type=int, default=5, help="page loads to time (shipped UI)")
     args = parser.parse_args()
+    runs, opened = {}, np.zeros(0)
     with chromium() as browser:
-        runs = {
-            name: measure(
-                args.env, ahead=ahead, answers=args.answers, think=args.think, browser=browser
+        for name, ahead in (("baseline (render when leased)", 0), ("ui (render ahead)", 3)):
+            loads = args.loads if ahead else 0
+            runs[name], times = measure(
+                args.env,
+                ahead=ahead,
+                answers=args.answers,
+                think=args.think,
+                browser=browser,
+                loads=loads,
             )
-            for name, ahead in (("baseline (render when leased)", 0), ("ui (render ahead)", 3))
-        }
+            opened = times if loads else opened
     print(f"{args.env}: {args.answers} answers each, {args.think:.1f} s before each answer")
     p95 = {}
     for name, waits in runs.items():
@@ -92,6 +127,13 @@ def main() -> None:
         )
     baseline, ui = p95.values()
     print(f"p95 ratio baseline/ui: {baseline / ui:.1f}; ui p95 {ui:.1f} ms (goal <= 150 ms)")
+    if len(opened):
+        warm = opened[1:] if len(opened) > 1 else opened
+        print(
+            f"page load to first pair: first (empty cache) {opened[0]:.0f} ms; later loads "
+            f"p50 {np.percentile(warm, 50):.0f} ms, p95 {np.percentile(warm, 95):.0f} ms "
+            f"(goal <= 1000 ms); ratio first/later p50 {opened[0] / np.percentile(warm, 50):.1f}"
+        )
 
 
 if __name__ == "__main__":

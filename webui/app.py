@@ -11,6 +11,7 @@ import tempfile
 import threading
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Protocol
 
 import viser
 
@@ -26,6 +27,10 @@ from webui.training_view import TrainingView
 # the server then stored them; the demonstrations tab says what happened, in one place.
 PAGE_STYLE = "<style>.mantine-Notification-root:has(.tabler-icon-check) {display:none}</style>"
 PANEL_WIDTH = 1360  # pixels: the clips are the point of the page, so they take its width
+
+
+class Removable(Protocol):
+    def remove(self) -> None: ...
 
 
 @dataclass(frozen=True)
@@ -70,6 +75,7 @@ class BrowserState:
         self.config = config
         self.views: list[LabellingView | DemonstrationsView | TrainingView] = []
         self.feed: PairFeed | None = None
+        self._page: list[Removable] = []  # what signing out takes off the page
         self.session = Session(
             client,
             server_url=config.server_url,
@@ -82,10 +88,26 @@ class BrowserState:
 
     def stop(self) -> None:
         self.session.close()
+        self._stop_views()
+
+    def _stop_views(self) -> None:
         if self.feed is not None:
             self.feed.stop()
         for view in self.views:
             view.stop()
+        self.feed, self.views = None, []
+
+    def sign_out(self) -> None:
+        """Take the tabs off the page and ask for a token (another labeller may sign in)."""
+        self._stop_views()
+        with self.client.atomic():
+            for handle in self._page:
+                handle.remove()
+        self._page = []
+        self.session.sign_out()
+
+    def _on_sign_out(self, _event: object) -> None:
+        self.sign_out()
 
     def _build_tabs(self, session: Session) -> None:
         gui = self.client.gui
@@ -93,8 +115,12 @@ class BrowserState:
             session, self.renderer, ahead=self.config.ahead, clip_height=self.config.clip_height
         )
         with self.client.atomic():
-            gui.add_html(PAGE_STYLE, order=-91)
-            gui.add_markdown(f"Signed in as **{session.labeller}**", order=-90)
+            style = gui.add_html(PAGE_STYLE, order=-91)
+            who = gui.add_markdown(f"Signed in as **{session.labeller}**", order=-90)
+            sign_out = gui.add_button(
+                "Sign out / switch labeller", color="gray", icon=viser.Icon.LOGOUT, order=-89
+            )
+            sign_out.on_click(self._on_sign_out)
             tabs = gui.add_tab_group()
             with tabs.add_tab("Label", viser.Icon.THUMB_UP):
                 labelling = LabellingView(self.client, session, self.feed)
@@ -105,6 +131,7 @@ class BrowserState:
             with tabs.add_tab("Training", viser.Icon.CHART_LINE):
                 training = TrainingView(self.client, session)
         self.views = [labelling, demos, training]
+        self._page = [style, who, sign_out, tabs]
         session.listeners.append(labelling.refresh)
         for view in self.views:
             view.start()

@@ -29,10 +29,12 @@ from webui.frames import GAP_PIXELS
 from webui.pair_feed import PairFeed, PreparedPair
 from webui.playback import SPEEDS, Player
 from webui.progress import (
+    ANY_TASK,
     Progress,
     counter_text,
     fetch_progress,
     nothing_to_label_text,
+    task_label,
     trainer_text,
 )
 from webui.session import Session
@@ -106,6 +108,8 @@ class LabellingView:
             "**Which clip shows the agent doing better?** Watch both clips (they loop), then "
             "answer with a button or its key. *Can't tell* when you cannot judge."
         )
+        self.gui_choose = gui.add_dropdown("Label pairs of", options=[ANY_TASK], visible=False)
+        self._task_of: dict[str, tuple[str, str | None]] = {}
         self.gui_counter = gui.add_markdown("")
         self.gui_trainer = gui.add_markdown("")
         self.gui_status = gui.add_markdown("*Fetching clips…*")
@@ -117,12 +121,13 @@ class LabellingView:
         self.gui_clip = gui.add_image(
             np.full((64, 140, 3), 255, dtype=np.uint8), format="jpeg", visible=False
         )
-        self.gui_frame = gui.add_slider("Frame", min=0, max=1, step=1, initial_value=0)
-        self.gui_play = gui.add_button(_play_label(True), icon=viser.Icon.PLAYER_PAUSE)
-        self.gui_speed = gui.add_button_group("Speed 1×", options=[f"{s:g}×" for s in SPEEDS])
+        # The answers come right under the clips, so a tall MuJoCo pair keeps them on screen.
         self.gui_answers = [
             gui.add_button(f"{label} [{key}]", color=colour) for _, label, key, colour in ANSWERS
         ]
+        self.gui_frame = gui.add_slider("Frame", min=0, max=1, step=1, initial_value=0)
+        self.gui_play = gui.add_button(_play_label(True), icon=viser.Icon.PLAYER_PAUSE)
+        self.gui_speed = gui.add_button_group("Speed 1×", options=[f"{s:g}×" for s in SPEEDS])
         self.gui_failures = [
             gui.add_button(f"{side} clip is a failure", color="red", icon=viser.Icon.THUMB_DOWN)
             for side in SIDES
@@ -144,6 +149,7 @@ class LabellingView:
         gui.add_command("Undo last answer", hotkey=UNDO_KEY).on_trigger(self._on_undo)
         self.gui_speed.on_click(self._on_speed)
         self.gui_frame.on_update(self._on_scrub)
+        self.gui_choose.on_update(self._on_choose)
         for side, button in enumerate(self.gui_failures):
             button.on_click(functools.partial(self._on_failure, side))
 
@@ -152,6 +158,11 @@ class LabellingView:
 
     def _on_play(self, _event: object) -> None:
         self.toggle_play()
+
+    def _on_choose(self, _event: object) -> None:
+        self.feed.task = self._task_of.get(self.gui_choose.value)
+        if self.current is not None and not self.feed.wanted(self.current.env, self.current.run):
+            self._say_answered("The next pairs come from the task you chose.")
 
     def _on_undo(self, _event: object) -> None:
         self.undo()
@@ -210,8 +221,24 @@ class LabellingView:
             try:
                 api = self.session.api
                 assert api is not None  # a pair on screen implies a signed-in session
-                # lease_next: the reply carries the next lease (same env), saving a round trip.
-                reply = api.answer_query(pair.query_id, choice, seconds, lease_next=True)
+                # lease_next: the reply carries the next lease (same env), saving a round trip;
+                # not when another task was chosen meanwhile.
+                task = self.feed.task
+                same = self.feed.wanted(pair.env, pair.run)
+                same = same and (task is None or task[0] == pair.env)
+                reply = api.answer_query(
+                    pair.query_id,
+                    choice,
+                    seconds,
+                    lease_next=same,
+                    next_run=task[1] if task is not None and same else None,
+                )
+            except LeopardAPIError as error:
+                if error.status_code != 409:
+                    self.session.report(error)
+                else:  # answered in another tab (the server keeps one answer per person)
+                    refused = f"Pair #{pair.query_id} was not answered here: {error.detail}"
+                    self._say_answered(refused)
             except Exception as error:
                 self.session.report(error)
             else:
@@ -365,9 +392,35 @@ class LabellingView:
                 self.answered, self.waiting = progress.answered, progress.waiting
             with self.client.atomic():
                 self._update_counter()
+                self._update_tasks(progress)
                 self.gui_trainer.content = trainer_text(progress.run)
                 if self.current is None and self.feed.empty:
                     self.gui_status.content = nothing_to_label_text(progress)
+            shown = self.current
+            if shown is not None and shown is pair and shown.query_id in progress.recent:
+                self._answered_elsewhere(shown)
+
+    def _answered_elsewhere(self, pair: PreparedPair) -> None:
+        """The pair on screen was answered in another tab or window: say so, show the next."""
+        self.current = None
+        self._say_answered(
+            f"Pair #{pair.query_id} was answered in another tab or window (that answer "
+            "counts); here is the next pair."
+        )
+        self._show_next()
+        self._update_counter()
+        self.history.request_refresh()
+
+    def _update_tasks(self, progress: Progress) -> None:
+        """Offer a choice of task when pairs of several (env, run) wait."""
+        task_of = {task_label(t): (t.env, t.run) for t in progress.tasks}
+        chosen = self.gui_choose.value
+        if chosen != ANY_TASK and chosen not in task_of:  # keep the choice while it drains
+            task_of[chosen] = self._task_of[chosen]
+        if task_of != self._task_of:
+            self._task_of = task_of
+            self.gui_choose.options = [ANY_TASK, *task_of]
+        self.gui_choose.visible = len(task_of) > 1 or chosen != ANY_TASK
 
     def _update_counter(self) -> None:
         waiting = max(self.waiting, int(self.current is not None))

@@ -77,6 +77,7 @@ class PairFeed:
         self.clip_height = clip_height
         self.quality = quality
         self.empty = False  # the server had nothing to lease at the last try
+        self.task: tuple[str, str | None] | None = None  # (env, run) chosen; None: any
         self._prepared: dict[int, PreparedPair] = {}
         self._last_id = 0
         self._envs: dict[str, EnvPublic] = {}
@@ -108,7 +109,9 @@ class PairFeed:
             LeopardAPIError, ServerUnavailable: from the server.
         """
         api = self._api()
-        lease = lease or api.lease_query()
+        if lease is None:
+            env, run = self.task or (None, None)
+            lease = api.lease_query(env, run=run)
         if lease is None:
             self.empty = True
             return None
@@ -123,6 +126,10 @@ class PairFeed:
             pair = self._prepare(api, lease.query_id, lease.env, lease.run, fragments)
         self._wake.set()  # look ahead from here
         return pair
+
+    def wanted(self, env: str, run: str | None) -> bool:
+        """Whether a pair of (env, run) belongs to the chosen task."""
+        return self.task is None or self.task == (env, run) or self.task == (env, None)
 
     def _api(self) -> LeopardClient:
         api = self.session.api
@@ -154,7 +161,8 @@ class PairFeed:
                     if error.status_code == 404:
                         return  # not created yet
                     raise
-                if query.answers_count >= query.answers_wanted:
+                full = query.answers_count >= query.answers_wanted
+                if full or not self.wanted(query.env, query.run):
                     continue
                 fragments = (query.fragment_a, query.fragment_b)
                 pair = self._prepare(api, query.id, query.env, query.run, fragments)

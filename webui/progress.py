@@ -12,9 +12,16 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from server.client import LeopardClient
-from server.schemas import QueueStats, RunPublic
+from server.schemas import QueueStats, RunPublic, TaskQueue
 
 FINISHED_PHASES = ("finished", "stopped")
+RECENT_ANSWERS = 5  # enough to see the pair on screen answered in another tab
+ANY_TASK = "every task"
+
+
+def task_label(task: TaskQueue) -> str:
+    """How a (env, run) reads in the task chooser."""
+    return task.env + (f" · run {task.run}" if task.run else "")
 
 
 @dataclass(frozen=True)
@@ -25,11 +32,15 @@ class Progress:
         answered: this labeller's answers on the server (not retracted), over every env.
         waiting: open pairs this labeller could lease now, over every env and run.
         run: the run whose pairs are on screen (else the latest one updated), if any.
+        tasks: every (env, run) with open queries.
+        recent: query ids of this labeller's latest answers (another tab's included).
     """
 
     answered: int
     waiting: int
     run: RunPublic | None = None
+    tasks: tuple[TaskQueue, ...] = ()
+    recent: frozenset[int] = frozenset()
 
     @property
     def finished(self) -> bool:
@@ -40,8 +51,13 @@ def fetch_progress(api: LeopardClient, *, env: str | None, run: str | None) -> P
     """Ask the server for the counts and the run of ``env`` / ``run`` (None: the latest)."""
     me = api.whoami()
     queue = api.queue_stats()
+    recent = frozenset(record.query_id for record in api.list_answers(limit=RECENT_ANSWERS))
     return Progress(
-        answered=me.answers, waiting=waiting(queue), run=pick_run(api.list_runs(), env, run)
+        answered=me.answers,
+        waiting=waiting(queue),
+        run=pick_run(api.list_runs(), env, run),
+        tasks=tuple(queue.tasks),
+        recent=recent,
     )
 
 

@@ -17,6 +17,10 @@ from webui.errors import TokenMissing, describe, is_auth_error
 
 TOKEN_KEY = "leopard_token"
 RETRY_SECONDS = 2.0
+SIGNED_OUT = (
+    "**Signed out.** Enter a labeller token to sign in (as yourself or someone else); this "
+    "browser no longer remembers the last one."
+)
 
 
 class Session:
@@ -67,6 +71,24 @@ class Session:
         if self.api is not None:
             self.api.close()
 
+    def sign_out(self) -> None:
+        """Forget the token, here and in the browser's storage; the token form asks anew."""
+        with self._sign_in_lock:
+            api, self.api = self.api, None
+            self.labeller = self.role = ""
+            self.listeners.clear()
+            # An empty token, not none: the next visit asks instead of using the default one.
+            self.client.local_storage.set_item(TOKEN_KEY, "")
+        if api is not None:
+            api.close()
+        self._ask_signed_out()
+
+    def _ask_signed_out(self) -> None:
+        self.gui_error.content = SIGNED_OUT
+        self.gui_error.visible = True
+        self.gui_token.visible = True
+        self.gui_sign_in.visible = True
+
     def report(self, error: BaseException) -> None:
         """Show ``error`` as one plain sentence (and the token form when the token is at fault)."""
         self.gui_error.content = describe(error, server_url=self.server_url)
@@ -93,7 +115,11 @@ class Session:
             return None
 
     def _sign_in_loop(self) -> None:
-        token = self._remembered_token() or self._default_token
+        remembered = self._remembered_token()
+        if remembered == "":  # what signing out leaves: ask, not sign in with the default
+            self._ask_signed_out()
+            return
+        token = remembered or self._default_token
         while not self._closed.is_set() and self.api is None:
             if token is None:
                 self.report(TokenMissing())

@@ -35,14 +35,17 @@ def test_server_down_then_up_bad_token_then_good_nothing_then_something(tmp_path
 
             server.start()  # the page signs in by itself; the queue is empty
             try:
-                page.get_by_text("Nothing to label right now.").wait_for(timeout=30_000)
+                # No trainer has reported a run: the page says it waits for one to start.
+                page.get_by_text("Nothing to label yet: waiting for a trainer").wait_for(
+                    timeout=30_000
+                )
                 assert not page.get_by_text("Cannot reach the feedback server").is_visible()
                 screenshot(page, "error-nothing-to-label")
 
                 register_env(server.client("admin"), ENV)
                 make_queries(server.client("trainer"), ENV, 2)
                 page.get_by_role("button", name=LEFT).wait_for(timeout=30_000)
-                assert not page.get_by_text("Nothing to label right now.").is_visible()
+                assert not page.get_by_text("Nothing to label").first.is_visible()
 
                 # A second browser without a remembered token, at a UI with a bad default token.
                 with running_ui(server.url, tmp_path / "cache", token="not-a-token") as bad_ui:

@@ -28,7 +28,7 @@ def test_training_view_shows_status_and_plots_after_an_iteration(
         page.get_by_text("Waiting for the trainer to report a run").wait_for(timeout=60_000)
         assert page.locator(".uplot").count() == 0
 
-        history = [  # as the trainer daemon writes it
+        history: list[dict[str, float]] = [  # as the trainer daemon writes it
             {"iteration": 1, "reward_steps": 20, "true_return_mean": -1250.0},
             {"iteration": 1, "feedback_preferences": 8, "feedback_negative": 1},
             {"iteration": 1, "reward_step": 0, "reward_loss": 0.9},

@@ -14,7 +14,14 @@ import pytest
 
 from server.client import LeopardClient
 from tests.support.server_process import ServerProcess
-from tests.webui.support import chromium, make_queries, register_env, running_ui, screenshot
+from tests.webui.support import (
+    chromium,
+    make_queries,
+    record_episode,
+    register_env,
+    running_ui,
+    screenshot,
+)
 from webui.labelling import REPEAT_SECONDS
 
 pytestmark = pytest.mark.browser
@@ -140,3 +147,74 @@ def test_double_answers_undo_history_and_progress(
         available = sum(task.available for task in alice.queue_stats().tasks)
         assert answered == 2
         wait_text(page, f"Answered: {answered} · Waiting: {available}")
+
+
+def test_mujoco_clips_fill_most_of_the_page(
+    server: ServerProcess, browser: Any, tmp_path: Path
+) -> None:
+    cheetah = "leopard/HalfCheetah-v4"
+    register_env(server.client("admin"), cheetah)
+    make_queries(server.client("trainer"), cheetah, 2)
+    token = server.token("labeller", "carol")
+    with running_ui(server.url, tmp_path / "cache", token=token, log=tmp_path / "ui.log") as ui:
+        page = browser.new_page(viewport={"width": 1400, "height": 900})
+        page.goto(ui.url)
+        page.get_by_role("button", name=LEFT).wait_for(timeout=90_000)
+        # The frames replace the image's source many times a second: measure it in one go.
+        box = page.evaluate(
+            "() => document.querySelector(\"img[src^='blob:']\").getBoundingClientRect().toJSON()"
+        )
+        assert box["width"] >= 0.8 * 1400  # two clips across the page, not a third of it
+        assert box["y"] + box["height"] <= 900  # and the whole of them on the first screen
+        page.keyboard.press("P")  # a still page: a busy machine's screenshot needs one
+        page.get_by_role("button", name="Play [P]").wait_for(timeout=30_000)
+        screenshot(page, "labelling-halfcheetah")
+
+
+def test_second_tab_choice_of_task_and_sign_out(
+    server: ServerProcess, browser: Any, tmp_path: Path
+) -> None:
+    admin, trainer = server.client("admin"), server.client("trainer")
+    register_env(admin, ENV)
+    register_env(admin, ENV, name="cliff-b")  # a second task on the same server
+    make_queries(trainer, ENV, 4)
+    arrays = record_episode(ENV, 64, seed=9)
+    other = trainer.upload_trajectory("cliff-b", arrays, run="b-run", iteration=0)
+    for k in range(2):
+        trainer.create_query("cliff-b", (other.id, 0, 16), (other.id, 16 * (k + 1), 16))
+    token = server.token("labeller", "dora")
+    with running_ui(server.url, tmp_path / "cache", token=token, log=tmp_path / "ui.log") as ui:
+        size = {"width": 1400, "height": 900}
+        # Two tabs of one browser share its storage; two contexts are two browsers.
+        first = browser.new_context(viewport=size).new_page()
+        second = first.context.new_page()
+        for page in (first, second):
+            page.goto(ui.url)
+            page.get_by_role("button", name=LEFT).wait_for(timeout=60_000)
+        shown = query_on_screen(first)
+        assert query_on_screen(second) == shown  # one lease per labeller: the same pair
+
+        # Answered in one tab, the other tab says so and moves on.
+        first.get_by_role("button", name=LEFT).click()
+        wait_text(second, f"Pair #{shown} was answered in another tab or window")
+        assert query_on_screen(second) != shown
+
+        # Pairs of two tasks wait: the labeller picks one, and the next pairs are of it.
+        first.get_by_label("Label pairs of", exact=True).click()
+        first.get_by_role("option", name="cliff-b · run b-run", exact=True).click()
+        time.sleep(2 * REPEAT_SECONDS)
+        first.get_by_role("button", name=LEFT).click()
+        wait_text(first, "cliff-b · run b-run")
+        heading = first.locator("[data-query]").inner_text()
+        assert "cliff-b" in heading
+
+        # Signing out forgets the token in this browser; another labeller signs in.
+        first.get_by_role("button", name="Sign out / switch labeller").click()
+        wait_text(first, "Signed out.")
+        first.reload()
+        wait_text(first, "Signed out.")
+        assert first.get_by_role("tab", name="Label").count() == 0
+        first.locator("input:visible").first.fill(server.token("labeller", "eve"))
+        first.get_by_role("button", name="Sign in").click()
+        wait_text(first, "Signed in as eve")
+        first.get_by_role("button", name=LEFT).wait_for(timeout=60_000)
