@@ -7,6 +7,7 @@ import contextlib
 import os
 import signal
 import threading
+import warnings
 from pathlib import Path
 
 
@@ -41,6 +42,12 @@ def run(args: argparse.Namespace) -> int:
     from webui.app import UIConfig, build_server
 
     os.environ.setdefault("MUJOCO_GL", "egl")
+    # Clips are drawn off-screen: without this, pygame (CliffWalking, LunarLander) probes for a
+    # Wayland display on every render and logs "XDG_RUNTIME_DIR is invalid" as an error.
+    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+    # A browser that closes mid-frame leaves its threads one update to send; viser drops it and
+    # warns, which is expected here, not a fault.
+    warnings.filterwarnings("ignore", message="Queued a GuiUpdateMessage on a closed connection")
     options = {"cache_dir": args.cache_dir} if args.cache_dir is not None else {}
     config = UIConfig(
         server_url=args.server,

@@ -147,6 +147,9 @@ def test_double_answers_undo_history_and_progress(
         available = sum(task.available for task in alice.queue_stats().tasks)
         assert answered == 2
         wait_text(page, f"Answered: {answered} · Waiting: {available}")
+    # Nothing that is not an error is logged as one (a reload included).
+    log = (tmp_path / "ui.log").read_text()
+    assert "error" not in log.lower() and "warning" not in log.lower(), log
 
 
 def test_mujoco_clips_fill_most_of_the_page(
