@@ -23,9 +23,18 @@ from webui.render_cache import FrameCache
 from webui.session import Session
 from webui.training_view import TrainingView
 
-# viser's upload button says "File uploaded successfully." once the bytes arrived, whether or not
-# the server then stored them; the demonstrations tab says what happened, in one place.
-PAGE_STYLE = "<style>.mantine-Notification-root:has(.tabler-icon-check) {display:none}</style>"
+# A page for labellers, not viser's debugging panel. Hidden: viser's upload toast ("File
+# uploaded successfully." once the bytes arrived, whether or not the server then stored them;
+# the demonstrations tab says what happened, in one place), its configuration & diagnostics
+# button (websocket URL, scene tree), and its warning about software WebGL (the page shows
+# clips as pictures; it draws nothing in 3D).
+PAGE_STYLE = (
+    "<style>"
+    ".mantine-Notification-root:has(.tabler-icon-check) {display:none}"
+    ".mantine-Notification-root[style*='orange'] {display:none}"
+    "button:has(.tabler-icon-adjustments) {display:none}"
+    "</style>"
+)
 PANEL_WIDTH = 1360  # pixels: the clips are the point of the page, so they take its width
 
 
@@ -116,9 +125,11 @@ class BrowserState:
         )
         with self.client.atomic():
             style = gui.add_html(PAGE_STYLE, order=-91)
-            who = gui.add_markdown(f"Signed in as **{session.labeller}**", order=-90)
             sign_out = gui.add_button(
-                "Sign out / switch labeller", color="gray", icon=viser.Icon.LOGOUT, order=-89
+                f"Signed in as {session.labeller} · sign out / switch labeller",
+                color="gray",
+                icon=viser.Icon.LOGOUT,
+                order=-90,
             )
             sign_out.on_click(self._on_sign_out)
             tabs = gui.add_tab_group()
@@ -131,7 +142,7 @@ class BrowserState:
             with tabs.add_tab("Training", viser.Icon.CHART_LINE):
                 training = TrainingView(self.client, session)
         self.views = [labelling, demos, training]
-        self._page = [style, who, sign_out, tabs]
+        self._page = [style, sign_out, tabs]
         session.listeners.append(labelling.refresh)
         for view in self.views:
             view.start()
