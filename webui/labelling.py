@@ -4,11 +4,11 @@ Both clips are one picture per frame (`webui.frames.side_by_side`), so they cann
 a `Player` thread pushes the frames. `PairFeed` has the next pairs rendered ahead, so after an
 answer the next pair swaps in at once.
 
-No accidental answers: an answer arriving within `REPEAT_SECONDS` of the previous one (a double
-click, a key bounced or held) is ignored, and the line under the counts says what was answered.
-`Undo` takes the last answer back while no trainer has used it (the server refuses later, and the
-page shows its reason). The task description, the counts and the trainer's state come from the
-server (`webui.progress`), so they survive a reload.
+No accidental answers (`webui.undo`): an answer arriving within `REPEAT_SECONDS` of the
+previous one (a double click, a key bounced or held) is ignored, and the line under the counts
+says what was answered. `Undo` takes the last answer back while no trainer has used it (the
+server refuses later, and the page shows its reason). The task description, the counts and the
+trainer's state come from the server (`webui.progress`), so they survive a reload.
 """
 
 from __future__ import annotations
@@ -16,7 +16,6 @@ from __future__ import annotations
 import functools
 import threading
 import time
-from dataclasses import dataclass
 from typing import Any, Protocol
 
 import numpy as np
@@ -29,15 +28,15 @@ from webui.frames import GAP_PIXELS
 from webui.pair_feed import PairFeed, PreparedPair
 from webui.playback import SPEEDS, Player
 from webui.progress import (
-    ANY_TASK,
     Progress,
     counter_text,
     fetch_progress,
     nothing_to_label_text,
-    task_label,
     trainer_text,
 )
 from webui.session import Session
+from webui.task_chooser import TaskChooser
+from webui.undo import GivenAnswer, RepeatGuard, UndoStack
 from webui.viser_compat import HotkeyKey, LiteralColor, show_jpeg
 
 # (choice sent to the server, button label, hotkey, colour)
@@ -49,34 +48,10 @@ ANSWERS: tuple[tuple[Choice, str, HotkeyKey, LiteralColor], ...] = (
 )
 PLAY_KEY: HotkeyKey = "P"
 UNDO_KEY: HotkeyKey = "U"
-REPEAT_SECONDS = 0.4  # a double click or a double key press lands well within this
 PROGRESS_SECONDS = 2.0
 SIDES = ("Left", "Right")
 # The clip image is the component right after the heading; scaled up, it fills the panel.
 CLIP_FILLS_WIDTH = "div:has(> [data-query]) + div img {width:100% !important}"
-
-
-@dataclass(frozen=True)
-class GivenAnswer:
-    """An answer this browser gave, kept for Undo."""
-
-    answer_id: int
-    query_id: int
-    choice: Choice
-
-
-class RepeatGuard:
-    """Accepts an event unless it follows the last accepted one within ``seconds``."""
-
-    def __init__(self, seconds: float = REPEAT_SECONDS) -> None:
-        self.seconds = seconds
-        self._last = -float("inf")
-
-    def accept(self, now: float) -> bool:
-        if now - self._last < self.seconds:
-            return False
-        self._last = now
-        return True
 
 
 class LabellingView:
@@ -96,7 +71,7 @@ class LabellingView:
         self.waiting = 0
         self.progress: Progress | None = None
         self.current: PreparedPair | None = None
-        self.given: list[GivenAnswer] = []  # this browser's answers, newest last (for Undo)
+        self.given = UndoStack()  # this page's answers, for Undo
         self.guard = RepeatGuard()
         self._shown_at = 0.0
         self._local_changes = 0  # bumped by each answer / undo: older server counts are stale
@@ -108,8 +83,7 @@ class LabellingView:
             "**Which clip shows the agent doing better?** Watch both clips (they loop), then "
             "answer with a button or its key. *Can't tell* when you cannot judge."
         )
-        self.gui_choose = gui.add_dropdown("Label pairs of", options=[ANY_TASK], visible=False)
-        self._task_of: dict[str, tuple[str, str | None]] = {}
+        self.chooser = TaskChooser(client, feed, on_chosen=self._on_task_chosen)
         self.gui_counter = gui.add_markdown("")
         self.gui_trainer = gui.add_markdown("")
         self.gui_status = gui.add_markdown("*Fetching clips…*")
@@ -149,7 +123,6 @@ class LabellingView:
         gui.add_command("Undo last answer", hotkey=UNDO_KEY).on_trigger(self._on_undo)
         self.gui_speed.on_click(self._on_speed)
         self.gui_frame.on_update(self._on_scrub)
-        self.gui_choose.on_update(self._on_choose)
         for side, button in enumerate(self.gui_failures):
             button.on_click(functools.partial(self._on_failure, side))
 
@@ -159,8 +132,7 @@ class LabellingView:
     def _on_play(self, _event: object) -> None:
         self.toggle_play()
 
-    def _on_choose(self, _event: object) -> None:
-        self.feed.task = self._task_of.get(self.gui_choose.value)
+    def _on_task_chosen(self) -> None:
         if self.current is not None and not self.feed.wanted(self.current.env, self.current.run):
             self._say_answered("The next pairs come from the task you chose.")
 
@@ -243,7 +215,7 @@ class LabellingView:
                 self.session.report(error)
             else:
                 lease = reply.next
-                self.given.append(GivenAnswer(reply.id, pair.query_id, choice))
+                self.given.push(GivenAnswer(reply.id, pair.query_id, choice))
                 self.answered += 1
                 self.waiting = max(self.waiting - 1, 0)
                 self._local_changes += 1
@@ -254,33 +226,21 @@ class LabellingView:
         self.history.request_refresh()
 
     def undo(self) -> None:
-        """Take back this browser's last answer, unless a trainer has used it already."""
+        """Take back this page's last answer, unless a trainer has used it already."""
         with self._lock:
-            if not self.given:
-                self._say_answered("Nothing to undo: no answer given on this page yet.")
-                return
-            last = self.given[-1]
             api = self.session.api
             assert api is not None
             try:
-                api.retract_answer(last.answer_id)
-            except LeopardAPIError as error:
-                self._say_answered(f"**Cannot undo** pair #{last.query_id}: {error.detail}")
-                if error.status_code == 409:
-                    self.given.clear()  # used: everything older is used too
-                return
+                undone, message = self.given.undo(api)
             except Exception as error:
                 self.session.report(error)
                 return
-            self.given.pop()
-            self.answered = max(self.answered - 1, 0)
-            self.waiting += 1
-            self._local_changes += 1
-            self._say_answered(
-                f"**Undone:** your answer to pair #{last.query_id} is taken back; the pair is "
-                "open again and comes back to you later."
-            )
-            self._update_counter()
+            self._say_answered(message)
+            if undone:
+                self.answered = max(self.answered - 1, 0)
+                self.waiting += 1
+                self._local_changes += 1
+                self._update_counter()
         self.history.request_refresh()
 
     def keep_as_failure(self, side: int) -> None:
@@ -392,7 +352,7 @@ class LabellingView:
                 self.answered, self.waiting = progress.answered, progress.waiting
             with self.client.atomic():
                 self._update_counter()
-                self._update_tasks(progress)
+                self.chooser.update(progress)
                 self.gui_trainer.content = trainer_text(progress.run)
                 if self.current is None and self.feed.empty:
                     self.gui_status.content = nothing_to_label_text(progress)
@@ -410,17 +370,6 @@ class LabellingView:
         self._show_next()
         self._update_counter()
         self.history.request_refresh()
-
-    def _update_tasks(self, progress: Progress) -> None:
-        """Offer a choice of task when pairs of several (env, run) wait."""
-        task_of = {task_label(t): (t.env, t.run) for t in progress.tasks}
-        chosen = self.gui_choose.value
-        if chosen != ANY_TASK and chosen not in task_of:  # keep the choice while it drains
-            task_of[chosen] = self._task_of[chosen]
-        if task_of != self._task_of:
-            self._task_of = task_of
-            self.gui_choose.options = [ANY_TASK, *task_of]
-        self.gui_choose.visible = len(task_of) > 1 or chosen != ANY_TASK
 
     def _update_counter(self) -> None:
         waiting = max(self.waiting, int(self.current is not None))

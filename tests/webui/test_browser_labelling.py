@@ -19,7 +19,7 @@ from tests.webui.support import (
     running_ui,
     screenshot,
 )
-from webui.labelling import REPEAT_SECONDS
+from webui.undo import REPEAT_SECONDS
 
 pytestmark = pytest.mark.browser
 ENV = "leopard/CliffWalking-v0"

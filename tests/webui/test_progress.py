@@ -5,8 +5,8 @@ from __future__ import annotations
 from datetime import UTC, datetime, timedelta
 
 from server.schemas import QueueStats, RunPublic, TaskQueue
-from webui.labelling import RepeatGuard
 from webui.progress import Progress, nothing_to_label_text, pick_run, trainer_text, waiting
+from webui.undo import RepeatGuard
 
 NOW = datetime(2026, 1, 1, tzinfo=UTC)
 
