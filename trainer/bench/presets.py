@@ -224,7 +224,11 @@ def inferred_preset(env: EnvRef) -> Preset:
         max_demos=max_demos,
     )
     return Preset(
-        name=INFERRED, env_id=env.id, budget=budget, seeds=INFERRED_SEEDS, env_kwargs=env.kwargs
+        name=INFERRED,
+        env_id=env.id,
+        budget=budget,
+        seeds=INFERRED_SEEDS,
+        env_kwargs=dict(env.kwargs),
     )
 
 
