@@ -68,6 +68,14 @@ _LEASE_SQL = {
     for by_env in (False, True)
     for by_run in (False, True)
 }
+# PostgreSQL, when every candidate was skipped as locked: wait for those row locks instead.
+_WAITING_SQL = {
+    (by_env, by_run): _select(
+        "queries q", _CANDIDATE_CONDITION, by_env=by_env, by_run=by_run, lock="FOR UPDATE OF q"
+    )
+    for by_env in (False, True)
+    for by_run in (False, True)
+}
 _ENV_ID = SQL("SELECT id FROM envs WHERE name = :name")
 _UPSERT_LEASE = SQL(
     "INSERT INTO leases (query_id, labeller_id, expires_at) VALUES (:query_id, :me, :expires_at) "
@@ -95,6 +103,28 @@ _INSERT_ANSWER = SQL(
 _INSERT_EVENT = SQL(
     "INSERT INTO feedback_events (env_id, kind, ref_id, choice) "
     "VALUES (:env_id, 'preference', :ref_id, :choice)"
+)
+# PostgreSQL: the four steps above as one statement (one round trip instead of four; each
+# round trip costs the server process more CPU than the database's work). Data-modifying
+# WITH clauses pass rows on through RETURNING; the UPDATE re-checks is_open on the row as
+# committed by a concurrent answer, as the UPDATE alone does.
+_ANSWER_AT_ONCE = SQL(
+    "WITH released AS ("
+    "  DELETE FROM leases WHERE query_id = :query_id AND labeller_id = :me AND expires_at > :now"
+    "  RETURNING query_id"
+    "), counted AS ("
+    "  UPDATE queries SET answers_count = answers_count + 1, "
+    "  is_open = (answers_count + 1 < answers_wanted) "
+    "  WHERE id = (SELECT query_id FROM released) AND is_open = TRUE RETURNING id, env_id"
+    "), answer AS ("
+    "  INSERT INTO answers (query_id, labeller_id, choice, seconds, created_at) "
+    "  SELECT id, :me, :choice, :seconds, :created_at FROM counted RETURNING id"
+    "), event AS ("
+    "  INSERT INTO feedback_events (env_id, kind, ref_id, choice) "
+    "  SELECT counted.env_id, 'preference', answer.id, :choice FROM counted, answer"
+    ") "
+    "SELECT (SELECT count(*) FROM released), (SELECT env_id FROM counted), "
+    "(SELECT id FROM answer)"
 )
 
 _QUERY_STATE = SQL("SELECT withdrawn_at FROM queries WHERE id = :query_id")
@@ -129,7 +159,7 @@ async def lease_query(
         if env is None:
             raise NotFound(f"unknown env {env_name!r}; register it first with POST /api/v1/envs")
         env_id = env[0]
-    return await _lease(cursor, labeller_id, env_id, run, seconds, now)
+    return await _lease(cursor, labeller_id, env_id, run, seconds, now, may_wait=True)
 
 
 async def _lease(
@@ -139,7 +169,11 @@ async def _lease(
     run: str | None,
     seconds: float,
     now: float,
+    *,
+    may_wait: bool = False,
 ) -> QueryLease | None:
+    """The lease itself; ``may_wait`` only where the transaction holds no row lock yet (so
+    waiting for another's cannot deadlock)."""
     params: dict[str, Any] = {"me": labeller_id, "now": now, "env_id": env_id, "run": run}
     params["expires_at"] = now + seconds
     held, candidate = _LEASE_SQL[(cursor.dialect, env_id is not None, run is not None)]
@@ -153,11 +187,19 @@ async def _lease(
             await cursor.run(_UPSERT_LEASE, params | {"query_id": row[0]})
         return None if row is None else _as_lease(row, now + seconds)
     skip: list[int] = []
-    while (row := await cursor.one(candidate, params | {"skip": skip})) is not None:
+    while True:
+        row = await cursor.one(candidate, params | {"skip": skip})
+        if row is None and may_wait and not skip:
+            # Every candidate is row-locked by labellers leasing it right now. A query that
+            # wants several answers may still have room for this one once they commit:
+            # "nothing to label" would be wrong, so wait for their (short) transactions.
+            waiting = _WAITING_SQL[(env_id is not None, run is not None)]
+            row = await cursor.one(waiting, params)
+        if row is None:
+            return None
         if await cursor.one(_INSERT_LEASE_IF_ROOM, params | {"query_id": row[0]}) is not None:
             return _as_lease(row, now + seconds)
         skip.append(row[0])  # filled by a lease that committed while this statement ran
-    return None
 
 
 def _as_lease(row: Any, expires_at: float) -> QueryLease:
@@ -195,19 +237,26 @@ async def answer_query(
             query withdrawn, or the query already has all the answers it wants.
     """
     params: dict[str, Any] = {"me": labeller_id, "query_id": query_id, "now": now}
-    if await cursor.run(_RELEASE, params) == 0:
-        raise await _why_not_held(cursor, params)
-    counted = await cursor.one(_COUNT_ANSWER, params)
-    if counted is None:
-        raise Conflict(f"query {query_id} already has all the answers it wants")
     created_at = utcnow()
     answer = {"choice": choice, "seconds": seconds, "created_at": cursor.stamp(created_at)}
-    answer_id = (await cursor.one(_INSERT_ANSWER, params | answer))[0]
-    event = {"env_id": counted[0], "ref_id": answer_id, "choice": choice}
-    await cursor.run(_INSERT_EVENT, event)
+    if cursor.dialect == "postgresql":
+        released, env_id, answer_id = await cursor.one(_ANSWER_AT_ONCE, params | answer)
+        if not released:
+            raise await _why_not_held(cursor, params)
+    else:
+        if await cursor.run(_RELEASE, params) == 0:
+            raise await _why_not_held(cursor, params)
+        counted = await cursor.one(_COUNT_ANSWER, params)
+        env_id = None if counted is None else counted[0]
+        if env_id is not None:
+            answer_id = (await cursor.one(_INSERT_ANSWER, params | answer))[0]
+            event = {"env_id": env_id, "ref_id": answer_id, "choice": choice}
+            await cursor.run(_INSERT_EVENT, event)
+    if env_id is None:  # the transaction rolls back: the lease stays as it was
+        raise Conflict(f"query {query_id} already has all the answers it wants")
     upcoming = None
     if lease_next_seconds is not None:
-        upcoming = await _lease(cursor, labeller_id, counted[0], next_run, lease_next_seconds, now)
+        upcoming = await _lease(cursor, labeller_id, env_id, next_run, lease_next_seconds, now)
     return AnswerPublic(
         id=answer_id,
         query_id=query_id,

@@ -4,11 +4,11 @@ Both clips are one picture per frame (`webui.frames.side_by_side`), so they cann
 a `Player` thread pushes the frames. `PairFeed` has the next pairs rendered ahead, so after an
 answer the next pair swaps in at once.
 
-No accidental answers: an answer arriving within `REPEAT_SECONDS` of the previous one (a double
-click, a key bounced or held) is ignored, and the line under the counts says what was answered.
-`Undo` takes the last answer back while no trainer has used it (the server refuses later, and the
-page shows its reason). The task description, the counts and the trainer's state come from the
-server (`webui.progress`), so they survive a reload.
+No accidental answers (`webui.undo`): an answer arriving within `REPEAT_SECONDS` of the
+previous one (a double click, a key bounced or held) is ignored, and the line under the counts
+says what was answered. `Undo` takes the last answer back while no trainer has used it (the
+server refuses later, and the page shows its reason). The task description, the counts and the
+trainer's state come from the server (`webui.progress`), so they survive a reload.
 """
 
 from __future__ import annotations
@@ -16,7 +16,6 @@ from __future__ import annotations
 import functools
 import threading
 import time
-from dataclasses import dataclass
 from typing import Any, Protocol
 
 import numpy as np
@@ -37,6 +36,8 @@ from webui.progress import (
     trainer_text,
 )
 from webui.session import Session
+from webui.task_chooser import TaskChooser
+from webui.undo import GivenAnswer, RepeatGuard, UndoStack
 from webui.viser_compat import HotkeyKey, LiteralColor, show_jpeg
 
 # (choice sent to the server, button label, hotkey, colour)
@@ -48,34 +49,10 @@ ANSWERS: tuple[tuple[Choice, str, HotkeyKey, LiteralColor], ...] = (
 )
 PLAY_KEY: HotkeyKey = "P"
 UNDO_KEY: HotkeyKey = "U"
-REPEAT_SECONDS = 0.4  # a double click or a double key press lands well within this
 PROGRESS_SECONDS = 2.0
 SIDES = ("Left", "Right")
 # The clip image is the component right after the heading; scaled up, it fills the panel.
 CLIP_FILLS_WIDTH = "div:has(> [data-query]) + div img {width:100% !important}"
-
-
-@dataclass(frozen=True)
-class GivenAnswer:
-    """An answer this browser gave, kept for Undo."""
-
-    answer_id: int
-    query_id: int
-    choice: Choice
-
-
-class RepeatGuard:
-    """Accepts an event unless it follows the last accepted one within ``seconds``."""
-
-    def __init__(self, seconds: float = REPEAT_SECONDS) -> None:
-        self.seconds = seconds
-        self._last = -float("inf")
-
-    def accept(self, now: float) -> bool:
-        if now - self._last < self.seconds:
-            return False
-        self._last = now
-        return True
 
 
 class LabellingView:
@@ -95,7 +72,7 @@ class LabellingView:
         self.waiting = 0
         self.progress: Progress | None = None
         self.current: PreparedPair | None = None
-        self.given: list[GivenAnswer] = []  # this browser's answers, newest last (for Undo)
+        self.given = UndoStack()  # this page's answers, for Undo
         self.guard = RepeatGuard()
         self._shown_at = 0.0
         self._local_changes = 0  # bumped by each answer / undo: older server counts are stale
@@ -108,6 +85,7 @@ class LabellingView:
             "**Which clip shows the agent doing better?** Watch both clips (they loop), then "
             "answer with a button or its key. *Can't tell* when you cannot judge."
         )
+        self.chooser = TaskChooser(client, feed, on_chosen=self._on_task_chosen)
         self.gui_counter = gui.add_markdown("")
         self.gui_trainer = gui.add_markdown("")
         self.gui_status = gui.add_markdown("*Fetching clips…*")
@@ -119,12 +97,13 @@ class LabellingView:
         self.gui_clip = gui.add_image(
             np.full((64, 140, 3), 255, dtype=np.uint8), format="jpeg", visible=False
         )
-        self.gui_frame = gui.add_slider("Frame", min=0, max=1, step=1, initial_value=0)
-        self.gui_play = gui.add_button(_play_label(True), icon=viser.Icon.PLAYER_PAUSE)
-        self.gui_speed = gui.add_button_group("Speed 1×", options=[f"{s:g}×" for s in SPEEDS])
+        # The answers come right under the clips, so a tall MuJoCo pair keeps them on screen.
         self.gui_answers = [
             gui.add_button(f"{label} [{key}]", color=colour) for _, label, key, colour in ANSWERS
         ]
+        self.gui_frame = gui.add_slider("Frame", min=0, max=1, step=1, initial_value=0)
+        self.gui_play = gui.add_button(_play_label(True), icon=viser.Icon.PLAYER_PAUSE)
+        self.gui_speed = gui.add_button_group("Speed 1×", options=[f"{s:g}×" for s in SPEEDS])
         self.gui_failures = [
             gui.add_button(f"{side} clip is a failure", color="red", icon=viser.Icon.THUMB_DOWN)
             for side in SIDES
@@ -154,6 +133,10 @@ class LabellingView:
 
     def _on_play(self, _event: object) -> None:
         self.toggle_play()
+
+    def _on_task_chosen(self) -> None:
+        if self.current is not None and not self.feed.wanted(self.current.env, self.current.run):
+            self._say_answered("The next pairs come from the task you chose.")
 
     def _on_undo(self, _event: object) -> None:
         self.undo()
@@ -210,14 +193,28 @@ class LabellingView:
             self.current = None
             lease = None
             try:
-                # The reply carries the next lease (same env), saving a round trip; an answer
-                # the server could not take now is sent again in the background.
-                reply = self.outbox.send(PendingAnswer(pair.query_id, choice, seconds))
+                # lease_next: the reply carries the next lease (same env), saving a round trip;
+                # not when another task was chosen meanwhile. An answer the server could not
+                # take now is sent again in the background.
+                task = self.feed.task
+                same = self.feed.wanted(pair.env, pair.run)
+                same = same and (task is None or task[0] == pair.env)
+                reply = self.outbox.send(
+                    PendingAnswer(pair.query_id, choice, seconds),
+                    lease_next=same,
+                    next_run=task[1] if task is not None and same else None,
+                )
+            except LeopardAPIError as error:
+                if error.status_code != 409:
+                    self.session.report(error)
+                else:  # answered in another tab (the server keeps one answer per person)
+                    refused = f"Pair #{pair.query_id} was not answered here: {error.detail}"
+                    self._say_answered(refused)
             except Exception as error:
                 self.session.report(error)
             else:
                 lease = reply.next
-                self.given.append(GivenAnswer(reply.id, pair.query_id, choice))
+                self.given.push(GivenAnswer(reply.id, pair.query_id, choice))
                 self.answered += 1
                 self.waiting = max(self.waiting - 1, 0)
                 self._local_changes += 1
@@ -228,33 +225,21 @@ class LabellingView:
         self.history.request_refresh()
 
     def undo(self) -> None:
-        """Take back this browser's last answer, unless a trainer has used it already."""
+        """Take back this page's last answer, unless a trainer has used it already."""
         with self._lock:
-            if not self.given:
-                self._say_answered("Nothing to undo: no answer given on this page yet.")
-                return
-            last = self.given[-1]
             api = self.session.api
             assert api is not None
             try:
-                api.retract_answer(last.answer_id)
-            except LeopardAPIError as error:
-                self._say_answered(f"**Cannot undo** pair #{last.query_id}: {error.detail}")
-                if error.status_code == 409:
-                    self.given.clear()  # used: everything older is used too
-                return
+                undone, message = self.given.undo(api)
             except Exception as error:
                 self.session.report(error)
                 return
-            self.given.pop()
-            self.answered = max(self.answered - 1, 0)
-            self.waiting += 1
-            self._local_changes += 1
-            self._say_answered(
-                f"**Undone:** your answer to pair #{last.query_id} is taken back; the pair is "
-                "open again and comes back to you later."
-            )
-            self._update_counter()
+            self._say_answered(message)
+            if undone:
+                self.answered = max(self.answered - 1, 0)
+                self.waiting += 1
+                self._local_changes += 1
+                self._update_counter()
         self.history.request_refresh()
 
     def keep_as_failure(self, side: int) -> None:
@@ -366,9 +351,24 @@ class LabellingView:
                 self.answered, self.waiting = progress.answered, progress.waiting
             with self.client.atomic():
                 self._update_counter()
+                self.chooser.update(progress)
                 self.gui_trainer.content = trainer_text(progress.run)
                 if self.current is None and self.feed.empty:
                     self.gui_status.content = nothing_to_label_text(progress)
+            shown = self.current
+            if shown is not None and shown is pair and shown.query_id in progress.recent:
+                self._answered_elsewhere(shown)
+
+    def _answered_elsewhere(self, pair: PreparedPair) -> None:
+        """The pair on screen was answered in another tab or window: say so, show the next."""
+        self.current = None
+        self._say_answered(
+            f"Pair #{pair.query_id} was answered in another tab or window (that answer "
+            "counts); here is the next pair."
+        )
+        self._show_next()
+        self._update_counter()
+        self.history.request_refresh()
 
     def _update_counter(self) -> None:
         waiting = max(self.waiting, int(self.current is not None))
