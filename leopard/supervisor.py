@@ -7,7 +7,8 @@ finish talking to it.
 
 What a child's end means:
 
-- exit 0: it finished (``until_exit_of`` names the one whose end ends the run);
+- exit 0: it finished and is not restarted (``until_exit_of`` names the one whose end ends
+  the run);
 - exit 2 (`EXIT_BAD_INPUT`): a mistake of the operator that no restart cures (an unknown env, a
   bad flag, a database URL that does not work). Everything stops at once, the child's last line
   is repeated on stderr and the supervisor returns 2;
@@ -78,6 +79,7 @@ class _Child:
     restart_at: float | None = None  # when a dead child is due to start again
     last_line: str = ""
     pump: threading.Thread | None = None
+    finished: bool = False  # exited 0: done, never restarted
 
 
 class _Finished(Exception):
@@ -211,6 +213,8 @@ class Supervisor:
         while not self._stopping.wait(0.2):
             now = time.monotonic()
             for child in list(self.children.values()):
+                if child.finished:
+                    continue
                 if child.restart_at is not None:
                     if now >= child.restart_at:
                         self._restart(child)
@@ -234,7 +238,9 @@ class Supervisor:
                 self.err.write(f"{child.last_line or f'leopard up: {name} exited with 2'}\n")
                 self.err.flush()
             raise _Finished(EXIT_BAD_INPUT)
-        if code == 0 and not child.spec.restart:
+        if code == 0:  # a finished trainer, say: the others carry on
+            self.log("up", f"{name} finished (exit 0); not restarting it")
+            child.finished = True
             return
         if not child.spec.restart:
             self.log("up", f"{name} exited with code {code}")

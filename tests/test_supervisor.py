@@ -145,3 +145,20 @@ def test_no_child_outlives_a_killed_supervisor(tmp_path: Path) -> None:
     supervisor.wait()
     # The kernel delivers the death signal; the wait only bounds a test that would hang.
     wait_for(lambda: not any(alive(pid) for _, pid in read_pids(pid_log)), timeout=10)
+
+
+def test_a_child_that_finishes_is_not_restarted_and_the_others_carry_on(tmp_path: Path) -> None:
+    script, pid_log = tmp_path / "group.py", tmp_path / "pids.txt"
+    script.write_text(GROUP)
+    supervisor = subprocess.Popen(
+        [sys.executable, str(script), str(pid_log), "0"], stdout=subprocess.PIPE, text=True
+    )
+    wait_for(lambda: [name for name, _ in read_pids(pid_log)] == ["server", "trainer", "ui"])
+    started = dict(read_pids(pid_log))
+    wait_for(lambda: alive(started["ui"]))
+    supervisor.send_signal(signal.SIGINT)
+    out, _ = supervisor.communicate(timeout=30)
+    assert supervisor.returncode == 0
+    assert "trainer finished (exit 0); not restarting it" in out
+    assert "restarting in" not in out
+    assert [name for name, _ in read_pids(pid_log)] == ["server", "trainer", "ui"]
