@@ -54,6 +54,9 @@ def register(subparsers: Any) -> None:
     parser.add_argument("--ui-port", type=int, default=8080, help="web UI port")
     parser.add_argument("--run", help="trainer run name (default: the trainer's)")
     parser.add_argument(
+        "--config", type=Path, help="trainer config file (TOML or YAML), passed on to the trainer"
+    )
+    parser.add_argument(
         "--exit-when-trained",
         action="store_true",
         help="stop everything once the trainer has finished its iterations",
@@ -99,7 +102,9 @@ def leopard_command(*args: str) -> list[str]:
 
 
 def trainer_args(args: argparse.Namespace) -> list[str]:
-    return (["--run", args.run] if args.run else []) + setting_arguments(args) + env_arguments(args)
+    config = ["--config", str(args.config)] if args.config else []
+    run = ["--run", args.run] if args.run else []
+    return run + config + setting_arguments(args) + env_arguments(args)
 
 
 def oracle_args(args: argparse.Namespace) -> list[str]:
@@ -212,6 +217,7 @@ def checked_env_name(args: argparse.Namespace) -> str:
         server="",
         token=None,
         env=args.env,
+        config_path=args.config,
         flags={name: getattr(args, name) for name in SETTING_FLAGS},
         env_package=args.env_package,
         env_kwargs=args.env_kwargs,

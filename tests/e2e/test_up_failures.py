@@ -211,6 +211,10 @@ def test_sigint_at_random_moments_then_up_resumes_without_loss_or_duplicates(
     iterations, rollout_steps, queries = 3, 16_000, 16
     flags = ["--iterations", str(iterations), "--rollout-steps", str(rollout_steps)]
     flags += ["--queries-per-iteration", str(queries), "--wait-min-answers", str(queries)]
+    # Reward training that runs its full epoch cap: long enough to be caught in the act.
+    config = tmp_path / "slow-reward.toml"
+    config.write_text("[reward_training]\ntolerance = 1e-12\npatience = 100000\n")
+    flags += ["--config", str(config)]
     data_dir = tmp_path / "data"
     stored: set[int] = set()
     for phase, longest_wait in [("training_reward", 0.2), ("training_agent", 1.5)]:
