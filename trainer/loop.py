@@ -8,8 +8,9 @@ checkpoint between any two events and resume there. ``callback(event, loop)`` is
 every event ("random_rollouts", "preferences", "reward_model", "agent").
 
 A ``stop`` event ends the work early with `StopRequested`: random rollouts and reward training
-are simply abandoned (a resumed run repeats them), agent training stops at the next env step
-and leaves a state that resumes the same agent phase where it stopped.
+are simply abandoned (a resumed run repeats them), agent training stops at the next env step or
+before its next gradient step and leaves a state that resumes the same agent phase where it
+stopped.
 """
 
 from __future__ import annotations
@@ -20,15 +21,18 @@ from dataclasses import dataclass, field
 from typing import Literal, Protocol
 
 import numpy as np
+import torch
+from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from torch.utils.hooks import RemovableHandle
 
 from trainer.config import LoopConfig, RewardTrainingConfig
 from trainer.dataset import FeedbackDataset
-from trainer.fragments import sample_fragment_pairs
 from trainer.interrupt import StopRequested
 from trainer.leopard_loss import LeopardLoss, LossFactory
 from trainer.loop_state import AgentPhase, LoopState
 from trainer.parts import LoopParts
+from trainer.query_selection import Pair, QuerySelection, score_pairs, select_queries
 from trainer.reward_net import RewardNet
 from trainer.reward_training import RewardTrainingResult, train_reward_model
 from trainer.rollout import collect_trajectories
@@ -98,12 +102,15 @@ class IterationReport:
             training this iteration, in order.
         feedback_counts: totals so far: "preferences" (strict), "equal", "positive",
             "negative", "agent_trajectories".
+        query_disagreement: the ensemble's mean disagreement over the iteration's candidate
+            queries, before its reward training; None for a single model.
     """
 
     iteration: int
     reward_training: RewardTrainingResult
     agent_returns: tuple[float, ...]
     feedback_counts: dict[str, int] = field(default_factory=dict)
+    query_disagreement: float | None = None
 
     @property
     def agent_return_mean(self) -> float:
@@ -112,14 +119,48 @@ class IterationReport:
 
 
 class StopOnEvent(BaseCallback):
-    """Ends SB3 training at the next env step once ``event`` is set."""
+    """Ends SB3 training at the next env step, or before its next gradient step, once
+    ``event`` is set.
+
+    SB3 calls callbacks only while collecting rollouts; PPO's update (epochs of minibatches
+    over a whole rollout) can take seconds with none. A pre-hook on every optimiser of the
+    agent raises `StopRequested` before a gradient step instead: the weights stay those of the
+    last whole step, and the resumed phase starts with a new rollout (that update ran short).
+    Call `remove_hooks` once ``learn`` returns or raises.
+    """
 
     def __init__(self, event: threading.Event) -> None:
         super().__init__()
         self.event = event
+        self._hooks: list[RemovableHandle] = []
+
+    def _on_training_start(self) -> None:
+        for optimizer in agent_optimizers(self.model):
+            self._hooks.append(optimizer.register_step_pre_hook(self._before_gradient_step))
+
+    def _before_gradient_step(self, *_args: object) -> None:
+        if self.event.is_set():
+            raise StopRequested("stopped before a gradient step of agent training")
 
     def _on_step(self) -> bool:
         return not self.event.is_set()
+
+    def remove_hooks(self) -> None:
+        for hook in self._hooks:
+            hook.remove()
+        self._hooks = []
+
+
+def agent_optimizers(agent: BaseAlgorithm) -> list[torch.optim.Optimizer]:
+    """Every optimiser of an SB3 agent (PPO: the policy's; SAC: actor, critic, entropy)."""
+    owners: list[object] = [agent, agent.policy, *agent.policy.modules()]
+    found = {
+        id(value): value
+        for owner in owners
+        for value in vars(owner).values()
+        if isinstance(value, torch.optim.Optimizer)
+    }
+    return list(found.values())
 
 
 class LeopardLoop:
@@ -159,6 +200,8 @@ class LeopardLoop:
         self.stop = stop or threading.Event()
         self.state = LoopState()
         self.reports: list[IterationReport] = []
+        # The latest GetPreferences' selection, for a source that publishes its scores.
+        self.query_selection: QuerySelection | None = None
 
     # -- state -------------------------------------------------------------------------------
 
@@ -202,23 +245,32 @@ class LeopardLoop:
         self.state.started = True
         self._notify("random_rollouts")
 
-    def _ask_preferences(self) -> None:
+    def score_pairs(self, pool: Sequence[Trajectory], pairs: Sequence[Pair]) -> list[float]:
+        """Scores of ``pairs`` of fragments of ``pool`` by the newest reward model, under the
+        configured (scored) query selection."""
+        strategy, beta = self.config.query_selection, self.config.reward_training.beta_preferences
+        model = self.parts.reward_model
+        return score_pairs(strategy, model, pool, pairs, beta=beta).tolist()
+
+    def _ask_preferences(self) -> float | None:
+        """GetPreferences; returns the ensemble's disagreement over the candidates."""
         pool = self.state.pool + self.state.new_trajectories
-        count = self.config.queries_per_iteration
-        if count:
-            pairs = sample_fragment_pairs(
-                [t.length for t in pool],
-                count,
-                fragment_length=self.config.fragment_length,
-                rng=self.rng,
+        self.query_selection = None
+        if self.config.queries_per_iteration:
+            self.query_selection = select_queries(
+                self.config,
+                self.parts.reward_model,
+                pool,
                 n_newest=len(self.state.new_trajectories),
-                newest_fraction=self.config.newest_fraction,
+                rng=self.rng,
             )
+            pairs = self.query_selection.pairs
             self.state.preferences += self.source.preferences(pool, pairs)
         # The newest rollouts come from the previous phase (0: the random rollouts).
         self.state.pool_iterations += [self.iteration - 1] * len(self.state.new_trajectories)
         self.state.pool, self.state.new_trajectories = pool, []
         self._notify("preferences")
+        return None if self.query_selection is None else self.query_selection.disagreement
 
     def _dataset(self, demos: DemonstrationSet) -> FeedbackDataset:
         return FeedbackDataset(
@@ -244,7 +296,7 @@ class LeopardLoop:
 
     def _learn_reward(self) -> AgentPhase:
         """GetPreferences and TrainRewardModel; the agent phase that follows them."""
-        self._ask_preferences()
+        disagreement = self._ask_preferences()
         demos = self.source.demonstrations()
         training = self.reward_trainer(
             self.parts.reward_model,
@@ -255,18 +307,24 @@ class LeopardLoop:
         )
         self._notify("reward_model")
         target = self.parts.agent.num_timesteps + self.config.steps_per_iteration
-        return AgentPhase(target, training, self._counts(demos))
+        return AgentPhase(target, training, self._counts(demos), query_disagreement=disagreement)
 
     def _train_agent(self, phase: AgentPhase) -> None:
         """TrainAgent up to the phase's target step count, or until ``stop``."""
         agent = self.parts.agent
         remaining = phase.target_timesteps - agent.num_timesteps
         if remaining > 0:
-            callbacks: list[BaseCallback] = [StopOnEvent(self.stop)]
+            stopper = StopOnEvent(self.stop)
+            callbacks: list[BaseCallback] = [stopper]
             if self.agent_callback is not None:
                 callbacks.append(self.agent_callback)
-            agent.learn(remaining, callback=CallbackList(callbacks), reset_num_timesteps=False)
-        phase.episodes += self.parts.recorder.pop_completed()
+            try:
+                agent.learn(remaining, callback=CallbackList(callbacks), reset_num_timesteps=False)
+            finally:  # also when a stop interrupted a gradient step: keep its episodes
+                stopper.remove_hooks()
+                phase.episodes += self.parts.recorder.pop_completed()
+        else:
+            phase.episodes += self.parts.recorder.pop_completed()
         if agent.num_timesteps < phase.target_timesteps:
             raise StopRequested(
                 f"stopped after {agent.num_timesteps} of {phase.target_timesteps} agent steps "
@@ -290,6 +348,7 @@ class LeopardLoop:
             reward_training=phase.reward_training,
             agent_returns=tuple(t.true_return for t in phase.episodes),
             feedback_counts=phase.feedback_counts,
+            query_disagreement=phase.query_disagreement,
         )
         self.reports.append(report)
         self._notify("agent")

@@ -21,7 +21,7 @@ import viser
 
 from server.client import LeopardAPIError
 from server.schemas import EnvPublic, Polarity
-from trainer.envs.ref import EnvRef
+from trainer.envs.ref import EnvRef, env_of
 from webui.clip_cues import draw_cliff_path
 from webui.session import Session
 from webui.viser_compat import HotkeyKey
@@ -211,7 +211,7 @@ class RecorderPanel:
         self.keys = ()
         if env is not None:
             try:
-                with EnvRef(env.gym_id, dict(env.kwargs)).make() as probe:
+                with env_of(env).make() as probe:
                     self.keys = key_map(env.gym_id, probe.action_space) or ()
             except Exception as error:
                 self.gui_keys.content = f"*This env cannot be played here: {error}*"
@@ -233,7 +233,7 @@ class RecorderPanel:
             if self.recording is not None:
                 self.recording.close()
             seed = int(self._seed.integers(2**31 - 1))
-            self.recording = Recording(EnvRef(env.gym_id, dict(env.kwargs)), seed=seed)
+            self.recording = Recording(env_of(env), seed=seed)
             self._show()
 
     def press(self, key: HotkeyKey) -> None:

@@ -20,6 +20,7 @@ from PIL import Image
 
 from server.client import LeopardAPIError
 from server.schemas import DemonstrationPublic, EnvPublic, Polarity
+from trainer.envs.ref import env_of
 from webui.demo_recorder import RecorderPanel
 from webui.frames import clip_size, decode_jpeg
 from webui.labelling import set_value
@@ -303,7 +304,7 @@ class DemonstrationsView:
         api = self.session.api
         assert api is not None
         key = self._clip_key(env, demo, max(min(length, demo.length), 1))
-        return self.renderer.submit(key, env.gym_id, lambda: api.get_demonstration_arrays(demo.id))
+        return self.renderer.submit(key, env_of(env), lambda: api.get_demonstration_arrays(demo.id))
 
     def _request_thumbnail(
         self, env: EnvPublic, demo: DemonstrationPublic, image: viser.GuiImageHandle

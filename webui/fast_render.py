@@ -23,6 +23,7 @@ import numpy as np
 # Registers the leopard ids and points MuJoCo at headless EGL before anything imports it.
 import trainer.envs  # noqa: F401
 from trainer.envs.mujoco import TRACKING_CAMERA
+from trainer.envs.ref import EnvRef
 from trainer.envs.render import draw_mujoco_states, fit_offscreen_buffer, mujoco_model
 from webui.clip_cues import add_ground_cues, draw_cliff_paths
 
@@ -47,7 +48,7 @@ class FastRenderer:
 
     def __call__(
         self,
-        env_id: str,
+        env: EnvRef | str,
         arrays: Mapping[str, np.ndarray],
         start: int,
         length: int,
@@ -56,15 +57,16 @@ class FastRenderer:
         height: int,
     ) -> np.ndarray:
         """Frames of states ``start .. start + length``: uint8 ``[length + 1, H, W, 3]``."""
-        if not is_mujoco(env_id):
+        ref = EnvRef(env) if isinstance(env, str) else env
+        if ref.is_generic or not is_mujoco(ref.id):
             from trainer.envs.render import render_fragment
 
-            frames = render_fragment(env_id, arrays, start, length, width=width, height=height)
-            if self.cues and "CliffWalking" in env_id:
+            frames = render_fragment(ref, arrays, start, length, width=width, height=height)
+            if self.cues and "CliffWalking" in ref.id:
                 cells = np.asarray(arrays["observations"])[start : start + length + 1]
                 frames = draw_cliff_paths(frames, [int(c) for c in cells.reshape(len(cells))])
             return frames
-        return self._render_mujoco(env_id, arrays, start, length, width, height)
+        return self._render_mujoco(ref.id, arrays, start, length, width, height)
 
     def close(self) -> None:
         for renderer in self._renderers.values():

@@ -25,6 +25,7 @@ from server.client import LeopardAPIError
 from server.schemas import Choice, QueryLease
 from webui.answer_history import CHOICE_LABELS, AnswerHistory
 from webui.frames import GAP_PIXELS
+from webui.outbox import AnswerOutbox, PendingAnswer
 from webui.pair_feed import PairFeed, PreparedPair
 from webui.playback import SPEEDS, Player
 from webui.progress import (
@@ -76,6 +77,7 @@ class LabellingView:
         self._shown_at = 0.0
         self._local_changes = 0  # bumped by each answer / undo: older server counts are stale
         self._lock = threading.RLock()
+        self.outbox = AnswerOutbox(lambda: session.api, session.report)
         self._stop = threading.Event()
         gui = client.gui
         self.gui_task = gui.add_markdown("", visible=False)
@@ -191,17 +193,14 @@ class LabellingView:
             self.current = None
             lease = None
             try:
-                api = self.session.api
-                assert api is not None  # a pair on screen implies a signed-in session
-                # lease_next: the reply carries the next lease (same env), saving a round trip;
-                # not when another task was chosen meanwhile.
+                # The reply carries the next lease (same env), saving a round trip, unless
+                # another task was chosen meanwhile; an answer the server could not take now
+                # is sent again in the background.
                 task = self.feed.task
                 same = self.feed.wanted(pair.env, pair.run)
                 same = same and (task is None or task[0] == pair.env)
-                reply = api.answer_query(
-                    pair.query_id,
-                    choice,
-                    seconds,
+                reply = self.outbox.send(
+                    PendingAnswer(pair.query_id, choice, seconds),
                     lease_next=same,
                     next_run=task[1] if task is not None and same else None,
                 )

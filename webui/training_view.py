@@ -128,6 +128,8 @@ FEEDBACK_SERIES = {
     "feedback_negative": "negative demos",
 }
 RETURN_SERIES = {"true_return_mean": "mean per episode", "true_return": "true return"}
+# The trainer's ``query_disagreement``: an ensemble's mean disagreement over the candidates.
+DISAGREEMENT_SERIES = {"query_disagreement": "variance of P(a better) across members"}
 PLOTS: tuple[PlotSpec, ...] = (
     PlotSpec(
         "feedback",
@@ -151,6 +153,13 @@ PLOTS: tuple[PlotSpec, ...] = (
         "LEOPARD loss",
         loss_per_step,
         integer_x=False,
+    ),
+    PlotSpec(  # shown only for a reward-model ensemble (a single model records none)
+        "disagreement",
+        "Ensemble disagreement over the candidate queries, per iteration",
+        "iteration",
+        "mean variance",
+        lambda records: named_per_iteration(records, DISAGREEMENT_SERIES),
     ),
 )
 

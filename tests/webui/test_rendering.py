@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from tests.webui.support import record_episode
+from trainer.envs.ref import EnvRef
 from trainer.envs.render import render_fragment
 from webui.fast_render import FastRenderer
 from webui.frames import clip_size, decode_clip
@@ -50,7 +51,8 @@ def test_clip_renderer_renders_each_clip_once_and_serves_it_from_disk(tmp_path: 
     fetches = []
 
     def counting_render(
-        env_id: str,
+        env_id: EnvRef | str,
+        /,
         data: Mapping[str, np.ndarray],
         start: int,
         length: int,

@@ -115,3 +115,16 @@ def test_feedback_and_return_plots_read_the_daemon_names() -> None:
     assert returns == {"mean per episode": returns["mean per episode"]}
     assert returns["mean per episode"].tolist() == [-1200.0, -300.0]
     assert all(spec.x_label and spec.y_label for spec in PLOTS)  # every axis says what it is
+
+
+def test_the_disagreement_plot_takes_the_trainers_query_disagreement_only() -> None:
+    spec = {spec.key: spec for spec in PLOTS}["disagreement"]
+    records: list[dict[str, object]] = [
+        {"iteration": 1, "query_disagreement": 0.04, "reward_loss_last": 0.3},
+        {"iteration": 1, "reward_step": 3, "reward_loss": 0.2},
+        {"iteration": 2, "query_disagreement": 0.01, "true_return_mean": -250.0},
+    ]
+    x, series = spec.series(records)
+    assert x.tolist() == [1.0, 2.0]
+    assert [values.tolist() for values in series.values()] == [[0.04, 0.01]]
+    assert spec.series(records[1:2])[1] == {}  # a single model: no plot
