@@ -28,7 +28,8 @@ CHOICE_LABELS: dict[Choice, str] = {
 }
 CHOICE_OF_LABEL = {label: choice for choice, label in CHOICE_LABELS.items()}
 HISTORY_LENGTH = 5
-POLL_SECONDS = 10.0  # answers may change in another tab; the own ones wake the thread at once
+POLL_SECONDS = 10.0
+SETTLE_SECONDS = 0.5  # answers may change in another tab; the own ones wake the thread at once
 PICTURE_WIDTH = 480
 NO_ANSWERS = "*No answers yet.*"
 
@@ -66,8 +67,8 @@ class AnswerHistory:
         self.session = session
         self.feed = feed
         self.on_changed = on_changed
-        self._shown: tuple[tuple[int, Choice, bool], ...] | None = None
-        self._handles: list[viser.GuiFolderHandle] = []
+        # answer id -> (its choice, changeable, updated_at as shown; its folder)
+        self._entries: dict[int, tuple[tuple[object, ...], viser.GuiFolderHandle]] = {}
         self._pictures: dict[int, np.ndarray] = {}
         self._lock = threading.Lock()
         self._wake = threading.Event()
@@ -75,7 +76,7 @@ class AnswerHistory:
         gui = client.gui
         self.gui_folder = gui.add_folder("Your recent answers", expand_by_default=True)
         with self.gui_folder:
-            self.gui_message = gui.add_markdown(NO_ANSWERS)
+            self.gui_message = gui.add_markdown(NO_ANSWERS, order=-1e12)  # above the entries
 
     def start(self) -> None:
         threading.Thread(target=self._run, name="leopard-history", daemon=True).start()
@@ -92,9 +93,11 @@ class AnswerHistory:
             self.refresh()
             self._wake.wait(POLL_SECONDS)
             self._wake.clear()
+            # Let the next pair's first frames go out before the list's pictures do.
+            self._stop.wait(SETTLE_SECONDS)
 
     def refresh(self) -> None:
-        """Rebuild the list when the server's answers differ from the ones shown."""
+        """Update the list to the server's answers: only changed entries are sent again."""
         api = self.session.api
         if api is None:
             return
@@ -103,21 +106,30 @@ class AnswerHistory:
         except Exception as error:
             self.session.report(error)
             return
-        state = tuple((r.id, r.choice, r.changeable) for r in records)
-        if state == self._shown:
-            return
-        pictures = {r.id: self._picture(r) for r in records}
-        with self._lock, self.client.atomic(), self.gui_folder:
-            for handle in self._handles:
-                handle.remove()
-            self._handles = [self._entry(record, pictures[record.id]) for record in records]
-            self._shown = state
-            if not records:
-                self.gui_message.content = "*No answers yet.*"
+        wanted = {r.id: (r.choice, r.changeable, r.updated_at) for r in records}
+        with self._lock:
+            stale = [i for i, (state, _) in self._entries.items() if wanted.get(i) != state]
+            new = [r for r in records if r.id not in self._entries or r.id in stale]
+            if not stale and not new:
+                return
+            pictures = {r.id: self._picture(r) for r in new}
+            with self.client.atomic(), self.gui_folder:
+                for answer_id in stale:
+                    self._entries.pop(answer_id)[1].remove()
+                for record in new:
+                    folder = self._entry(record, pictures[record.id])
+                    self._entries[record.id] = (wanted[record.id], folder)
+                if not records:
+                    self.gui_message.content = NO_ANSWERS
+                elif self.gui_message.content == NO_ANSWERS:
+                    self.gui_message.content = ""
 
     def _entry(self, record: AnswerRecord, picture: np.ndarray | None) -> viser.GuiFolderHandle:
         gui = self.client.gui
-        folder = gui.add_folder(f"Pair #{record.query_id}", expand_by_default=True)
+        # Newest first, wherever it was added: viser orders by ``order``.
+        folder = gui.add_folder(
+            f"Pair #{record.query_id}", expand_by_default=True, order=-float(record.id)
+        )
         with folder:
             gui.add_markdown(entry_text(record))
             if picture is not None:
@@ -154,8 +166,14 @@ class AnswerHistory:
                 f"Changed your answer to pair #{record.query_id} to *{CHOICE_LABELS[choice]}*."
             )
             self.on_changed()
-        self._shown = None  # rebuild: the box shows what the server holds
+        self._forget(record.id)  # rebuilt: the box shows what the server holds
         self.request_refresh()
+
+    def _forget(self, answer_id: int) -> None:
+        with self._lock:
+            entry = self._entries.get(answer_id)
+            if entry is not None:
+                self._entries[answer_id] = ((), entry[1])  # no state matches: sent again
 
     def _picture(self, record: AnswerRecord) -> np.ndarray | None:
         """Both clips' last frames side by side (a CliffWalking frame shows the whole path)."""
