@@ -148,7 +148,9 @@ def _offer_body(url: str, head: str, total: int) -> tuple[str, int]:
                 reply += data
         except ConnectionResetError:
             pass
-    return reply.split(b"\r\n", 1)[0].decode(), sent
+    status = reply.split(b"\r\n", 1)[0].decode()
+    assert status.startswith("HTTP/1.1 "), f"the server closed without an answer: {reply!r}"
+    return status, sent
 
 
 def test_an_unauthenticated_chunked_body_is_refused_unread(
