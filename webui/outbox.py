@@ -64,8 +64,11 @@ class AnswerOutbox:
         with self._lock:
             return len(self._pending)
 
-    def send(self, answer: PendingAnswer) -> AnswerPublic:
-        """Send ``answer`` now, asking for the next lease; keep it if the server is away.
+    def send(
+        self, answer: PendingAnswer, *, lease_next: bool = True, next_run: str | None = None
+    ) -> AnswerPublic:
+        """Send ``answer`` now (asking for the next lease, of ``next_run`` if given); keep it if
+        the server is away.
 
         Returns:
             The stored answer; its ``next`` is the next lease, or None when none is left.
@@ -78,7 +81,11 @@ class AnswerOutbox:
             raise ServerUnavailable("not signed in")
         try:
             reply = api.answer_query(
-                answer.query_id, answer.choice, answer.seconds, lease_next=True
+                answer.query_id,
+                answer.choice,
+                answer.seconds,
+                lease_next=lease_next,
+                next_run=next_run,
             )
         except (ServerUnavailable, LeopardAPIError) as error:
             if not is_transient(error):
