@@ -104,28 +104,6 @@ _INSERT_EVENT = SQL(
     "INSERT INTO feedback_events (env_id, kind, ref_id, choice) "
     "VALUES (:env_id, 'preference', :ref_id, :choice)"
 )
-# PostgreSQL: the four steps above as one statement (one round trip instead of four; each
-# round trip costs the server process more CPU than the database's work). Data-modifying
-# WITH clauses pass rows on through RETURNING; the UPDATE re-checks is_open on the row as
-# committed by a concurrent answer, as the UPDATE alone does.
-_ANSWER_AT_ONCE = SQL(
-    "WITH released AS ("
-    "  DELETE FROM leases WHERE query_id = :query_id AND labeller_id = :me AND expires_at > :now"
-    "  RETURNING query_id"
-    "), counted AS ("
-    "  UPDATE queries SET answers_count = answers_count + 1, "
-    "  is_open = (answers_count + 1 < answers_wanted) "
-    "  WHERE id = (SELECT query_id FROM released) AND is_open = TRUE RETURNING id, env_id"
-    "), answer AS ("
-    "  INSERT INTO answers (query_id, labeller_id, choice, seconds, created_at) "
-    "  SELECT id, :me, :choice, :seconds, :created_at FROM counted RETURNING id"
-    "), event AS ("
-    "  INSERT INTO feedback_events (env_id, kind, ref_id, choice) "
-    "  SELECT counted.env_id, 'preference', answer.id, :choice FROM counted, answer"
-    ") "
-    "SELECT (SELECT count(*) FROM released), (SELECT env_id FROM counted), "
-    "(SELECT id FROM answer)"
-)
 
 _QUERY_STATE = SQL("SELECT withdrawn_at FROM queries WHERE id = :query_id")
 _MY_ANSWER = SQL(
@@ -237,26 +215,19 @@ async def answer_query(
             query withdrawn, or the query already has all the answers it wants.
     """
     params: dict[str, Any] = {"me": labeller_id, "query_id": query_id, "now": now}
+    if await cursor.run(_RELEASE, params) == 0:
+        raise await _why_not_held(cursor, params)
+    counted = await cursor.one(_COUNT_ANSWER, params)
+    if counted is None:
+        raise Conflict(f"query {query_id} already has all the answers it wants")
     created_at = utcnow()
     answer = {"choice": choice, "seconds": seconds, "created_at": cursor.stamp(created_at)}
-    if cursor.dialect == "postgresql":
-        released, env_id, answer_id = await cursor.one(_ANSWER_AT_ONCE, params | answer)
-        if not released:
-            raise await _why_not_held(cursor, params)
-    else:
-        if await cursor.run(_RELEASE, params) == 0:
-            raise await _why_not_held(cursor, params)
-        counted = await cursor.one(_COUNT_ANSWER, params)
-        env_id = None if counted is None else counted[0]
-        if env_id is not None:
-            answer_id = (await cursor.one(_INSERT_ANSWER, params | answer))[0]
-            event = {"env_id": env_id, "ref_id": answer_id, "choice": choice}
-            await cursor.run(_INSERT_EVENT, event)
-    if env_id is None:  # the transaction rolls back: the lease stays as it was
-        raise Conflict(f"query {query_id} already has all the answers it wants")
+    answer_id = (await cursor.one(_INSERT_ANSWER, params | answer))[0]
+    event = {"env_id": counted[0], "ref_id": answer_id, "choice": choice}
+    await cursor.run(_INSERT_EVENT, event)
     upcoming = None
     if lease_next_seconds is not None:
-        upcoming = await _lease(cursor, labeller_id, env_id, next_run, lease_next_seconds, now)
+        upcoming = await _lease(cursor, labeller_id, counted[0], next_run, lease_next_seconds, now)
     return AnswerPublic(
         id=answer_id,
         query_id=query_id,
