@@ -199,35 +199,45 @@ def server_healthy(url: str) -> bool:
 
 
 def checked_env_name(args: argparse.Namespace) -> str:
-    """Make the env once here, so a bad ``--env`` stops everything before it starts.
+    """Make the trainer's start-up checks that need no server (env, flags, budget) here, so a
+    mistake stops everything before it starts; returns the env's name on the server.
 
     Raises:
-        EnvError: one line naming the problem.
+        StartupError | ConfigError: one line naming the problem.
     """
-    from trainer.env_settings import server_name
-    from trainer.envs.resolve import parse_kwargs, resolve_env
+    from trainer.daemon.cli import SETTING_FLAGS
+    from trainer.daemon.startup import DaemonOptions, check_settings
 
-    kwargs = parse_kwargs(args.env_kwargs)
-    env = resolve_env(args.env, package=args.env_package, kwargs=kwargs, horizon=args.horizon)
-    return server_name(env)
+    options = DaemonOptions(
+        server="",
+        token=None,
+        env=args.env,
+        flags={name: getattr(args, name) for name in SETTING_FLAGS},
+        env_package=args.env_package,
+        env_kwargs=args.env_kwargs,
+        horizon=args.horizon,
+    )
+    settings, _config, _given = check_settings(options)
+    return settings.name
 
 
 def run(args: argparse.Namespace) -> int:
     from server.dbcheck import DatabaseUnusable, check_database
     from server.migrate import upgrade
-    from trainer.envs.resolve import EnvError
+    from trainer.config import ConfigError
+    from trainer.daemon.preflight import StartupError
 
     try:
         env_name = checked_env_name(args)
-    except EnvError as error:
+    except (StartupError, ConfigError) as error:
         print(f"leopard up: error: {error}", file=sys.stderr)
-        return 2
+        return EXIT_BAD_INPUT
     args.data_dir.mkdir(parents=True, exist_ok=True)
     db_url = database_url(args)
     try:
         check_database(db_url)
     except DatabaseUnusable as error:
-        print(f"leopard up: {error}", file=sys.stderr)
+        print(f"leopard up: error: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
     upgrade(db_url)
     tokens = ensure_tokens(args.data_dir, db_url)

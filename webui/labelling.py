@@ -193,9 +193,9 @@ class LabellingView:
             self.current = None
             lease = None
             try:
-                # The reply carries the next lease (same env), saving a round trip, unless
-                # another task was chosen meanwhile; an answer the server could not take now
-                # is sent again in the background.
+                # lease_next: the reply carries the next lease (same env), saving a round trip;
+                # not when another task was chosen meanwhile. An answer the server could not
+                # take now is sent again in the background.
                 task = self.feed.task
                 same = self.feed.wanted(pair.env, pair.run)
                 same = same and (task is None or task[0] == pair.env)

@@ -67,8 +67,8 @@ class AnswerOutbox:
     def send(
         self, answer: PendingAnswer, *, lease_next: bool = True, next_run: str | None = None
     ) -> AnswerPublic:
-        """Send ``answer`` now, asking for the next lease (of ``next_run`` if given) unless
-        ``lease_next`` is False; keep it if the server is away.
+        """Send ``answer`` now (asking for the next lease, of ``next_run`` if given); keep it if
+        the server is away.
 
         Returns:
             The stored answer; its ``next`` is the next lease, or None when none is left.

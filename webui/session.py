@@ -136,6 +136,7 @@ class Session:
         if remembered == "":  # what signing out leaves: ask, not sign in with the default
             self._ask_signed_out()
             return
+        # The default token only for a browser on this machine; others sign in themselves.
         token = remembered or (self._default_token if is_local(self.client) else None)
         while not self._closed.is_set() and self.api is None:
             if token is None:
