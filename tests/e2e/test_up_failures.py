@@ -28,6 +28,7 @@ import pytest
 from server.client import LeopardAPIError, LeopardClient, ServerUnavailable
 from tests.daemon.support import answer_queries
 from tests.e2e.test_up import alive, free_port, wait_for
+from trainer.daemon.runlock import lock_run_directory
 from webui.outbox import AnswerOutbox, PendingAnswer
 
 pytestmark = pytest.mark.e2e
@@ -140,6 +141,28 @@ def test_bad_input_stops_everything_with_one_line_and_exit_2(
     assert not any(alive(pid) for pid in stack.pids())
 
 
+def test_a_trainer_refusing_to_start_stops_the_launcher_at_once(
+    tmp_path: Path, stacks: list[Up]
+) -> None:
+    """The trainer's exit 2 (here: its run is locked, as by an orphan of an earlier `up`)
+    is bad input the trainer alone can see: no restart, no UI, the trainer's line, exit 2."""
+    data_dir = tmp_path / "data"
+    holder = lock_run_directory(data_dir / "runs" / "CliffWalking-v0-s0", "CliffWalking-v0-s0")
+    try:
+        stack = Up(data_dir)
+        stacks.append(stack)
+        code, err = stack.finish()
+    finally:
+        holder.close()
+    assert code == 2, err
+    assert err.strip().splitlines() == [err.strip()]
+    assert err.startswith("leopard trainer: error: run 'CliffWalking-v0-s0'")
+    log = stack.log.read_text()
+    assert "trainer stopped on bad input" in log and "restarting" not in log
+    assert stack.pid("server") is not None and stack.pid("ui") is None
+    assert not any(alive(pid) for pid in stack.pids())
+
+
 def test_a_killed_server_is_restarted_and_an_answer_sent_meanwhile_is_stored_once(
     tmp_path: Path, stacks: list[Up]
 ) -> None:
@@ -169,6 +192,11 @@ def test_a_killed_server_is_restarted_and_an_answer_sent_meanwhile_is_stored_onc
     answer_queries(labeller, ["b", "b", "b"])  # the rest: the trainer must carry on with them
     wait_for(lambda: (stack.run_phase() or ("", 0))[1] >= 2, timeout=300, what="the next iteration")
 
+    # One line per iteration in the launcher's log; the wait for people is counted apart.
+    line = next(x for x in stack.log.read_text().splitlines() if "iteration 1/2: " in x)
+    assert line.startswith("[trainer]") and "true return" in line and "4 preferences" in line
+    assert "waited" in line and "trained" in line
+
     children = stack.pids()
     stack.process.kill()  # SIGKILL: no handler of the launcher runs
     stack.process.wait()
@@ -183,6 +211,10 @@ def test_sigint_at_random_moments_then_up_resumes_without_loss_or_duplicates(
     iterations, rollout_steps, queries = 3, 16_000, 16
     flags = ["--iterations", str(iterations), "--rollout-steps", str(rollout_steps)]
     flags += ["--queries-per-iteration", str(queries), "--wait-min-answers", str(queries)]
+    # Reward training that runs its full epoch cap: long enough to be caught in the act.
+    config = tmp_path / "slow-reward.toml"
+    config.write_text("[reward_training]\ntolerance = 1e-12\npatience = 100000\n")
+    flags += ["--config", str(config)]
     data_dir = tmp_path / "data"
     stored: set[int] = set()
     for phase, longest_wait in [("training_reward", 0.2), ("training_agent", 1.5)]:

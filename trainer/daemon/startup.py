@@ -107,17 +107,10 @@ def prepare(options: DaemonOptions, stop: threading.Event) -> Prepared:
         StartupError | ConfigError: one line saying what to fix.
         StopRequested: stopped while waiting for the server to come up.
     """
-    file = read_config_file(options.config_path) if options.config_path else {}
-    settings = resolve_settings(options, file.get("horizon"))
+    settings, config, given = check_settings(options)
     env, env_name = settings.env, settings.name
-    flags = {**options.flags, "horizon": options.horizon}
-    config = load_trainer_config(options.config_path, defaults=settings.defaults, flags=flags)
-    given = {key: "config file" for key in file} | {
-        key: "command line" for key, value in flags.items() if value is not None
-    }
     for line in describe(settings, config, given=given):
         print(f"leopard trainer: {line}", flush=True)
-    check_budget(env, config, horizon=settings.horizon)
     if not options.token:
         raise StartupError("no token: pass --token or set LEOPARD_TOKEN")
     check_server_url(options.server)
@@ -148,6 +141,27 @@ def prepare(options: DaemonOptions, stop: threading.Event) -> Prepared:
         client, env=env_name, run=run, retry=config.retry, rng=jitter, stop=stop
     )
     return Prepared(config, env, env_name, run, run_dir, client, server, options.progress, run_lock)
+
+
+def check_settings(options: DaemonOptions) -> tuple[EnvSettings, TrainerConfig, dict[str, str]]:
+    """The checks that need no server (env, config file, flags, budget); `leopard up` makes
+    them too, before it starts anything.
+
+    Returns:
+        The env's settings, the configuration, and where each given key came from.
+
+    Raises:
+        StartupError | ConfigError: one line saying what to fix.
+    """
+    file = read_config_file(options.config_path) if options.config_path else {}
+    settings = resolve_settings(options, file.get("horizon"))
+    flags = {**options.flags, "horizon": options.horizon}
+    config = load_trainer_config(options.config_path, defaults=settings.defaults, flags=flags)
+    given = {key: "config file" for key in file} | {
+        key: "command line" for key, value in flags.items() if value is not None
+    }
+    check_budget(settings.env, config, horizon=settings.horizon)
+    return settings, config, given
 
 
 def check_server_url(url: str) -> None:
