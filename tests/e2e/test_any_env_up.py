@@ -110,7 +110,7 @@ def clips_in_browser(server_url: str, token: str, tmp_path: Path) -> int:
         page.goto(ui.url)
         page.get_by_role("button", name="Left is better [1]").wait_for(timeout=120_000)
         image = page.locator("img[src^='blob:']").first
-        seen = set()
+        seen: set[str | None] = set()
         deadline = time.monotonic() + 120.0
         while time.monotonic() < deadline and len(seen) < 3:
             seen.add(image.get_attribute("src"))
