@@ -183,3 +183,26 @@ def test_settings_added_since_a_job_finished_do_not_stop_its_sweep() -> None:
     assert settings_conflicts(job, finished) == []
     finished["demonstrators"] = {"positive": older | {"n_selected": 2, "n_agents": 6}}
     assert [c.split(" ")[0] for c in settings_conflicts(job, finished)] == ["demonstrators"]
+
+
+def test_the_active_query_section_and_figure_need_an_active_query_method(tmp_path: Path) -> None:
+    from trainer.bench.figures import write_figures
+
+    def report() -> tuple[str, list[Path]]:
+        results = load_results(tmp_path)
+        figures = write_figures(summarise(results), tmp_path)
+        return write_report(results, tmp_path)["table"].read_text(), figures
+
+    run_jobs(
+        make_jobs(ENV, ["leopard-prefs-pos"], 1, BUDGET), tmp_path, job_fn=tiny_job, progress=False
+    )
+    table, figures = report()
+    assert "Active query selection" not in table
+    assert not [path for path in figures if "active_queries" in path.name]
+    jobs = make_jobs(ENV, ["leopard-prefs-pos-uniform"], 1, BUDGET)
+    run_jobs(jobs, tmp_path, job_fn=tiny_job, progress=False)
+    table, figures = report()
+    active = table.split("## Active query selection")[1].split("##")[0]
+    rows = [line for line in active.splitlines() if line.startswith("| Preferences")]
+    assert len(rows) == 2 and "uniform queries" in rows[1]  # beside the single model
+    assert [path for path in figures if "active_queries" in path.name]

@@ -165,3 +165,9 @@ def screenshot(page: Any, name: str) -> Path:
     path = SCREENSHOTS / f"{name}.png"
     page.screenshot(path=str(path), full_page=True)
     return path
+
+
+def token_field(page: Any) -> Any:
+    """The sign-in form's token input (found by its label: viser keeps other inputs in the
+    page, such as its connection dialog's server URL, that may be visible for a moment)."""
+    return page.get_by_text("Token", exact=True).locator("xpath=following::input[1]")

@@ -37,7 +37,7 @@ def _network_address() -> str:
 
 
 def test_only_a_browser_on_this_machine_gets_the_default_token(tmp_path: Path) -> None:
-    from tests.webui.support import chromium
+    from tests.webui.support import chromium, token_field
 
     with temporary_database(tmp_path) as url, running_server(url) as server:
         default = server.token("labeller", "local-labeller")
@@ -61,7 +61,7 @@ def test_only_a_browser_on_this_machine_gets_the_default_token(tmp_path: Path) -
                 remote.goto(f"http://{_network_address()}:{port}")
                 remote.get_by_text("Please enter your labeller token").wait_for(timeout=60_000)
                 assert not remote.get_by_text("Signed in as").is_visible()
-                remote.locator("input:visible").first.fill(own)
+                token_field(remote).fill(own)
                 remote.get_by_role("button", name="Sign in").click()
                 remote.get_by_text("Signed in as remote-labeller").wait_for(timeout=60_000)
 

@@ -7,7 +7,14 @@ from pathlib import Path
 import pytest
 
 from tests.support.server_process import ROLES, ServerProcess, temporary_database
-from tests.webui.support import chromium, make_queries, register_env, running_ui, screenshot
+from tests.webui.support import (
+    chromium,
+    make_queries,
+    register_env,
+    running_ui,
+    screenshot,
+    token_field,
+)
 
 pytestmark = pytest.mark.browser
 ENV = "leopard/CliffWalking-v0"
@@ -54,8 +61,7 @@ def test_server_down_then_up_bad_token_then_good_nothing_then_something(tmp_path
                     other.get_by_text("Your token was rejected").wait_for(timeout=60_000)
                     assert_no_stack_trace(other)
                     screenshot(other, "error-token-rejected")
-                    token_field = other.locator("input:visible").first  # the only field shown
-                    token_field.fill(server.token("labeller", "bo"))
+                    token_field(other).fill(server.token("labeller", "bo"))
                     other.get_by_role("button", name="Sign in").click()
                     other.get_by_text("Signed in as bo").wait_for(timeout=30_000)
                     assert not other.get_by_text("Your token was rejected").is_visible()

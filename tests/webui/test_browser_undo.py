@@ -21,6 +21,7 @@ from tests.webui.support import (
     register_env,
     running_ui,
     screenshot,
+    token_field,
 )
 from webui.undo import REPEAT_SECONDS
 
@@ -217,7 +218,7 @@ def test_second_tab_choice_of_task_and_sign_out(
         first.reload()
         wait_text(first, "Signed out.")
         assert first.get_by_role("tab", name="Label").count() == 0
-        first.locator("input:visible").first.fill(server.token("labeller", "eve"))
+        token_field(first).fill(server.token("labeller", "eve"))
         first.get_by_role("button", name="Sign in").click()
         wait_text(first, "Signed in as eve")
         first.get_by_role("button", name=LEFT).wait_for(timeout=60_000)

@@ -18,7 +18,13 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from trainer.bench.methods import EPOCH_SETTINGS, METHODS
-from trainer.bench.report import ACTIVE_QUERY_METHODS, MIX_METHODS, REFERENCE_METHOD, Summary
+from trainer.bench.report import (
+    ACTIVE_QUERY_METHODS,
+    ACTIVE_STRATEGY_METHODS,
+    MIX_METHODS,
+    REFERENCE_METHOD,
+    Summary,
+)
 
 SMOOTHING = 1  # half-width, in iterations, of the centred moving average
 
@@ -155,7 +161,9 @@ def write_figures(summaries: Mapping[tuple[str, str], Summary], out_dir: Path) -
         for stem, title, candidates, pick_best in GROUPS:
             present = [m for m in candidates if m in by_method]
             names = best_per_label(present, by_method) if pick_best else present
-            if not names:
+            if not names or (
+                stem == "active_queries" and not set(names) & set(ACTIVE_STRATEGY_METHODS)
+            ):
                 continue
             path = out_dir / f"{env_name}_{stem}.png"
             plot_group(

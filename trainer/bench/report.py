@@ -65,6 +65,9 @@ ACTIVE_QUERY_METHODS: tuple[str, ...] = tuple(
     for stem in ("prefs", "prefs-pos")
     for suffix in ("", *(f"-{s}" for s in ACTIVE_STRATEGIES))
 )
+# The methods that make the active-query section: without one of them it is not shown (the
+# plain single-model rows alone are Table 3's).
+ACTIVE_STRATEGY_METHODS = tuple(m for m in ACTIVE_QUERY_METHODS if m not in MIX_METHODS)
 
 
 def is_outlier(env_id: str, returns: Sequence[float]) -> bool:
@@ -269,7 +272,7 @@ def table_markdown(summaries: Mapping[tuple[str, str], Summary]) -> str:
     if mix:
         out += ["## LEOPARD with each feedback mix (paper Table 3)", "", *mix, ""]
     active = _section_table(ACTIVE_QUERY_METHODS, envs, summaries, with_epochs=False)
-    if active:
+    if active and any((e, m) in summaries for e in envs for m in ACTIVE_STRATEGY_METHODS):
         out += ["## Active query selection with a reward-model ensemble (ours)", "", *active, ""]
     outliers = _outlier_table(envs, summaries)
     if outliers:
