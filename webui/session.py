@@ -115,7 +115,8 @@ class Session:
         self.gui_sign_in.visible = asks_token
 
     def clear_error(self) -> None:
-        if self.gui_error.visible:
+        # Signed out, the prompt stays: a reply still in flight from before must not hide it.
+        if self.gui_error.visible and self.api is not None:
             self.gui_error.visible = False
             self.gui_token.visible = False
             self.gui_sign_in.visible = False

@@ -201,7 +201,7 @@ def test_second_tab_choice_of_task_and_sign_out(
         # Answered in one tab, the other tab says so and moves on.
         first.get_by_role("button", name=LEFT).click()
         wait_text(second, f"Pair #{shown} was answered in another tab or window")
-        assert query_on_screen(second) != shown
+        assert next_pair(second, shown) != shown  # it moves on (times out if it does not)
 
         # Pairs of two tasks wait: the labeller picks one, and the next pairs are of it.
         first.get_by_label("Label pairs of", exact=True).click()
