@@ -36,9 +36,9 @@ from gymnasium import spaces
 from PIL import Image
 
 from trainer.envs.ref import EnvRef
+from trainer.envs.seeding import EpisodeSeeds
 
 CAPTURED_FRAME_SIZE = 160  # the longest side of a captured frame, in pixels
-_SEED_BOUND = 2**31 - 1  # episode seeds fit an int64 and every RNG that takes a seed
 
 
 class FixedHorizon(gym.Wrapper[Any, Any, Any, Any]):
@@ -122,18 +122,12 @@ class RecordEpisodeSeed(gym.Wrapper[Any, Any, Any, Any]):
 
     def __init__(self, env: gym.Env[Any, Any]) -> None:
         super().__init__(env)
-        self._episode_seeds: np.random.Generator | None = None
+        self._episode_seeds = EpisodeSeeds()
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[Any, dict[str, Any]]:
-        if seed is not None:
-            episode_seed = int(seed)
-            self._episode_seeds = np.random.default_rng(episode_seed)
-        else:
-            if self._episode_seeds is None:
-                self._episode_seeds = np.random.default_rng()  # unseeded, as gymnasium's envs
-            episode_seed = int(self._episode_seeds.integers(_SEED_BOUND))
+        episode_seed = self._episode_seeds.next(seed)
         observation, info = self.env.reset(seed=episode_seed, options=options)
         constants = {"seed": np.asarray(episode_seed, dtype=np.int64)}
         return observation, {**info, "render_state": {}, "render_constants": constants}

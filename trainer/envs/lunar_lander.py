@@ -20,9 +20,10 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.envs.box2d.lunar_lander import LunarLander
 
+from trainer.envs.seeding import EpisodeSeeds
+
 CRASHED_REWARD = -1.0
 LANDED_REWARD = 1.0
-_SEED_BOUND = 2**31 - 1  # episode seeds fit an int64 and every RNG that takes a seed
 
 
 class FixedHorizonLunarLander(gym.Wrapper[np.ndarray, int, np.ndarray, int]):
@@ -37,7 +38,7 @@ class FixedHorizonLunarLander(gym.Wrapper[np.ndarray, int, np.ndarray, int]):
 
     def __init__(self, render_mode: str | None = None, **lander_kwargs: Any) -> None:
         super().__init__(LunarLander(render_mode=render_mode, **lander_kwargs))
-        self._episode_seeds: np.random.Generator | None = None
+        self._episode_seeds = EpisodeSeeds()
         self._outcome: float | None = None  # CRASHED_REWARD or LANDED_REWARD once over
         self._last_observation: np.ndarray | None = None
 
@@ -45,13 +46,7 @@ class FixedHorizonLunarLander(gym.Wrapper[np.ndarray, int, np.ndarray, int]):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """Reset with ``seed``, or with a fresh seed drawn from the last seed given."""
-        if seed is not None:
-            episode_seed = int(seed)
-            self._episode_seeds = np.random.default_rng(episode_seed)
-        else:
-            if self._episode_seeds is None:
-                self._episode_seeds = np.random.default_rng()  # unseeded, as gymnasium's envs
-            episode_seed = int(self._episode_seeds.integers(_SEED_BOUND))
+        episode_seed = self._episode_seeds.next(seed)
         observation, info = self.env.reset(seed=episode_seed, options=options)
         self._outcome = None
         self._last_observation = observation
