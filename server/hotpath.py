@@ -10,7 +10,10 @@ SQL text straight on DBAPI connections, through one async `Cursor` interface:
   request interleaving, and no thread hop is paid.
 - PostgreSQL: a pool of psycopg async connections, awaited on the event loop: a slow database
   delays the requests waiting for it and nothing else, and concurrent commits proceed in
-  parallel (their disk flushes are shared).
+  parallel (their disk flushes are shared). There every statement is a round trip to another
+  process, which on a busy machine costs more than the statement itself, so a lease or an
+  answer is one call of a server-side function (migration 0003) run through `HotPath.atomic`:
+  no ``BEGIN`` and ``COMMIT`` round trips around it.
 """
 
 from __future__ import annotations
@@ -37,6 +40,15 @@ class SQL:
         self.text = {"sqlite": sql, "postgresql": re.sub(r"(?<!:):(\w+)", r"%(\1)s", sql)}
 
 
+class Refused(Exception):
+    """A server-side function refused the call (SQLSTATE ``LP...``); the statement, and all it
+    had done, was rolled back."""
+
+    def __init__(self, sqlstate: str) -> None:
+        super().__init__(f"refused with SQLSTATE {sqlstate}")
+        self.sqlstate = sqlstate
+
+
 class Cursor:
     """Runs `SQL` statements inside an open transaction (or alone, for `HotPath.lookup`)."""
 
@@ -53,10 +65,19 @@ class Cursor:
         return int(self._cursor.rowcount)
 
     async def one(self, statement: SQL, params: dict[str, Any]) -> Any:
-        """Execute; return the first row or None."""
+        """Execute; return the first row or None.
+
+        Raises:
+            Refused: a server-side function raised an ``LP...`` SQLSTATE.
+        """
         if self.dialect == "sqlite":
             return self._cursor.execute(statement.text["sqlite"], params).fetchone()
-        await self._cursor.execute(statement.text["postgresql"], params)
+        try:
+            await self._cursor.execute(statement.text["postgresql"], params)
+        except psycopg.Error as error:
+            if error.sqlstate is not None and error.sqlstate.startswith("LP"):
+                raise Refused(error.sqlstate) from None
+            raise
         return await self._cursor.fetchone()
 
     async def all(self, statement: SQL, params: dict[str, Any]) -> list[Any]:
@@ -102,6 +123,18 @@ class HotPath:
                 raise
             finally:
                 cursor.close()
+
+    @asynccontextmanager
+    async def atomic(self) -> AsyncIterator[Cursor]:
+        """A cursor for one lease or answer: on SQLite, `transaction`; on PostgreSQL, outside
+        any transaction block, because there the work is a single statement (a server-side
+        function), which is a transaction by itself."""
+        if self._pool is None:
+            async with self.transaction() as cursor:
+                yield cursor
+            return
+        async with self._pool.connection() as connection, connection.cursor() as cursor:
+            yield Cursor(cursor, self.dialect, self._stamp)
 
     async def lookup(self, statement: SQL, params: dict[str, Any]) -> Any:
         """One read statement outside any transaction; its first row or None."""

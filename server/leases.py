@@ -1,11 +1,13 @@
 """Leasing and answering queries: the labelling hot path, as a few prepared SQL statements.
 
 Every lease or answer is one short write transaction of two to five indexed statements, run
-through `server.hotpath`. The SQL is portable between SQLite and PostgreSQL (``ON CONFLICT``,
-``RETURNING``, ``TRUE``). SQLite serialises writers, so a candidate found is a candidate
+through `server.hotpath`. SQLite serialises writers, so a candidate found is a candidate
 leased. PostgreSQL runs leasers in parallel: the candidate is row-locked with
 ``FOR UPDATE SKIP LOCKED`` (others skip it meanwhile), and the lease is inserted only if a fresh
 statement, which sees every lease committed by earlier holders of that lock, still finds room.
+On PostgreSQL those statements run inside the database, as the functions ``leopard_lease`` and
+``leopard_answer`` of migration 0003 (one round trip per call); the functions here run them
+on SQLite, and word the refusals on both.
 
 Time is passed in as Unix seconds so callers (and tests) decide what "now" is.
 """
@@ -16,7 +18,7 @@ from datetime import UTC, datetime
 from typing import Any
 
 from server.errors import Conflict, NotFound
-from server.hotpath import SQL, Cursor
+from server.hotpath import SQL, Cursor, Refused
 from server.models import utcnow
 from server.schemas import AnswerPublic, Choice, FragmentRef, QueryLease
 
@@ -29,7 +31,7 @@ JOIN fragments fa ON fa.id = q.fragment_a_id
 JOIN fragments fb ON fb.id = q.fragment_b_id
 WHERE q.is_open = TRUE {filters} {condition}
 ORDER BY q.priority DESC, q.id
-LIMIT 1 {lock}
+LIMIT 1
 """
 # The lease this labeller already holds, if any: leasing again renews it.
 _HELD_SOURCE = "leases l JOIN queries q ON q.id = l.query_id"
@@ -44,34 +46,18 @@ NOT_ANSWERED_BY_ME = """NOT EXISTS (
         WHERE a.query_id = q.id AND a.labeller_id = :me AND a.retracted_at IS NULL
       )"""
 _CANDIDATE_CONDITION = f"AND {NOT_ANSWERED_BY_ME} AND {ROOM}"
-_SKIP_LOCKED = "AND NOT (q.id = ANY(:skip))"
 
 
-def _select(source: str, condition: str, *, by_env: bool, by_run: bool, lock: str = "") -> SQL:
+def _select(source: str, condition: str, *, by_env: bool, by_run: bool) -> SQL:
     filters = ("AND q.env_id = :env_id " if by_env else "") + ("AND q.run = :run" if by_run else "")
-    sql = _SELECT.format(source=source, condition=condition, filters=filters, lock=lock)
-    return SQL(sql)
+    return SQL(_SELECT.format(source=source, condition=condition, filters=filters))
 
 
+# SQLite's lease statements (held, candidate) for each filter.
 _LEASE_SQL = {
-    (dialect, by_env, by_run): (
+    (by_env, by_run): (
         _select(_HELD_SOURCE, _HELD_CONDITION, by_env=by_env, by_run=by_run),
-        _select(
-            "queries q",
-            _CANDIDATE_CONDITION + (" " + _SKIP_LOCKED if dialect == "postgresql" else ""),
-            by_env=by_env,
-            by_run=by_run,
-            lock="FOR UPDATE OF q SKIP LOCKED" if dialect == "postgresql" else "",
-        ),
-    )
-    for dialect in ("sqlite", "postgresql")
-    for by_env in (False, True)
-    for by_run in (False, True)
-}
-# PostgreSQL, when every candidate was skipped as locked: wait for those row locks instead.
-_WAITING_SQL = {
-    (by_env, by_run): _select(
-        "queries q", _CANDIDATE_CONDITION, by_env=by_env, by_run=by_run, lock="FOR UPDATE OF q"
+        _select("queries q", _CANDIDATE_CONDITION, by_env=by_env, by_run=by_run),
     )
     for by_env in (False, True)
     for by_run in (False, True)
@@ -80,13 +66,6 @@ _ENV_ID = SQL("SELECT id FROM envs WHERE name = :name")
 _UPSERT_LEASE = SQL(
     "INSERT INTO leases (query_id, labeller_id, expires_at) VALUES (:query_id, :me, :expires_at) "
     "ON CONFLICT (query_id, labeller_id) DO UPDATE SET expires_at = excluded.expires_at"
-)
-# PostgreSQL: insert the lease only if there is still room, judged by this new statement.
-_INSERT_LEASE_IF_ROOM = SQL(
-    "INSERT INTO leases (query_id, labeller_id, expires_at) "
-    f"SELECT q.id, :me, :expires_at FROM queries q WHERE q.id = :query_id AND q.is_open AND {ROOM} "
-    "ON CONFLICT (query_id, labeller_id) DO UPDATE SET expires_at = excluded.expires_at "
-    "RETURNING query_id"
 )
 _RELEASE = SQL(
     "DELETE FROM leases WHERE query_id = :query_id AND labeller_id = :me AND expires_at > :now"
@@ -103,6 +82,17 @@ _INSERT_ANSWER = SQL(
 _INSERT_EVENT = SQL(
     "INSERT INTO feedback_events (env_id, kind, ref_id, choice) "
     "VALUES (:env_id, 'preference', :ref_id, :choice)"
+)
+
+# PostgreSQL: the whole call, one statement (migration 0003); rows laid out as _SELECT's.
+_LEASE_CALL = SQL(
+    "SELECT * FROM leopard_lease(:me::integer, :env::text, :run::text, :now::float8, "
+    ":expires_at::float8)"
+)
+_ANSWER_CALL = SQL(
+    "SELECT * FROM leopard_answer(:me::integer, :query_id::integer, :choice::text, "
+    ":seconds::float8, :created_at::timestamp, :now::float8, :next_expires_at::float8, "
+    ":next_run::text)"
 )
 
 _QUERY_STATE = SQL("SELECT withdrawn_at FROM queries WHERE id = :query_id")
@@ -131,13 +121,21 @@ async def lease_query(
     Raises:
         NotFound: unknown env.
     """
+    unknown = NotFound(f"unknown env {env_name!r}; register it first with POST /api/v1/envs")
+    if cursor.dialect == "postgresql":
+        params = {"me": labeller_id, "env": env_name, "run": run, "now": now}
+        try:
+            row = await cursor.one(_LEASE_CALL, params | {"expires_at": now + seconds})
+        except Refused:
+            raise unknown from None
+        return None if row is None else _as_lease(row, now + seconds)
     env_id = None
     if env_name is not None:
         env = await cursor.one(_ENV_ID, {"name": env_name})
         if env is None:
-            raise NotFound(f"unknown env {env_name!r}; register it first with POST /api/v1/envs")
+            raise unknown
         env_id = env[0]
-    return await _lease(cursor, labeller_id, env_id, run, seconds, now, may_wait=True)
+    return await _lease(cursor, labeller_id, env_id, run, seconds, now)
 
 
 async def _lease(
@@ -147,37 +145,17 @@ async def _lease(
     run: str | None,
     seconds: float,
     now: float,
-    *,
-    may_wait: bool = False,
 ) -> QueryLease | None:
-    """The lease itself; ``may_wait`` only where the transaction holds no row lock yet (so
-    waiting for another's cannot deadlock)."""
+    """The lease itself (SQLite, whose single writer makes a candidate found one leased)."""
     params: dict[str, Any] = {"me": labeller_id, "now": now, "env_id": env_id, "run": run}
     params["expires_at"] = now + seconds
-    held, candidate = _LEASE_SQL[(cursor.dialect, env_id is not None, run is not None)]
+    held, candidate = _LEASE_SQL[(env_id is not None, run is not None)]
     row = await cursor.one(held, params)
+    if row is None:
+        row = await cursor.one(candidate, params)
     if row is not None:
         await cursor.run(_UPSERT_LEASE, params | {"query_id": row[0]})
-        return _as_lease(row, now + seconds)
-    if cursor.dialect == "sqlite":
-        row = await cursor.one(candidate, params)
-        if row is not None:
-            await cursor.run(_UPSERT_LEASE, params | {"query_id": row[0]})
-        return None if row is None else _as_lease(row, now + seconds)
-    skip: list[int] = []
-    while True:
-        row = await cursor.one(candidate, params | {"skip": skip})
-        if row is None and may_wait and not skip:
-            # Every candidate is row-locked by labellers leasing it right now. A query that
-            # wants several answers may still have room for this one once they commit:
-            # "nothing to label" would be wrong, so wait for their (short) transactions.
-            waiting = _WAITING_SQL[(env_id is not None, run is not None)]
-            row = await cursor.one(waiting, params)
-        if row is None:
-            return None
-        if await cursor.one(_INSERT_LEASE_IF_ROOM, params | {"query_id": row[0]}) is not None:
-            return _as_lease(row, now + seconds)
-        skip.append(row[0])  # filled by a lease that committed while this statement ran
+    return None if row is None else _as_lease(row, now + seconds)
 
 
 def _as_lease(row: Any, expires_at: float) -> QueryLease:
@@ -215,19 +193,26 @@ async def answer_query(
             query withdrawn, or the query already has all the answers it wants.
     """
     params: dict[str, Any] = {"me": labeller_id, "query_id": query_id, "now": now}
-    if await cursor.run(_RELEASE, params) == 0:
-        raise await _why_not_held(cursor, params)
-    counted = await cursor.one(_COUNT_ANSWER, params)
-    if counted is None:
-        raise Conflict(f"query {query_id} already has all the answers it wants")
+    full = Conflict(f"query {query_id} already has all the answers it wants")
     created_at = utcnow()
     answer = {"choice": choice, "seconds": seconds, "created_at": cursor.stamp(created_at)}
-    answer_id = (await cursor.one(_INSERT_ANSWER, params | answer))[0]
-    event = {"env_id": counted[0], "ref_id": answer_id, "choice": choice}
-    await cursor.run(_INSERT_EVENT, event)
-    upcoming = None
-    if lease_next_seconds is not None:
-        upcoming = await _lease(cursor, labeller_id, counted[0], next_run, lease_next_seconds, now)
+    if cursor.dialect == "postgresql":
+        next_expires_at = None if lease_next_seconds is None else now + lease_next_seconds
+        call = params | answer | {"next_run": next_run, "next_expires_at": next_expires_at}
+        try:
+            row = await cursor.one(_ANSWER_CALL, call)
+        except Refused:
+            raise full from None
+        if row is None:
+            raise await _why_not_held(cursor, params)
+        answer_id = row[0]
+        upcoming = None
+        if row[1] is not None and next_expires_at is not None:
+            upcoming = _as_lease(row[1:], next_expires_at)
+    else:
+        answer_id, upcoming = await _answer_here(
+            cursor, params | answer, full, lease_next_seconds, next_run
+        )
     return AnswerPublic(
         id=answer_id,
         query_id=query_id,
@@ -237,6 +222,29 @@ async def answer_query(
         created_at=created_at,
         next=upcoming,
     )
+
+
+async def _answer_here(
+    cursor: Cursor,
+    params: dict[str, Any],
+    full: Conflict,
+    lease_next_seconds: float | None,
+    next_run: str | None,
+) -> tuple[int, QueryLease | None]:
+    """The answer's statements (SQLite): its id and the next lease, if asked for."""
+    if await cursor.run(_RELEASE, params) == 0:
+        raise await _why_not_held(cursor, params)
+    counted = await cursor.one(_COUNT_ANSWER, params)
+    if counted is None:
+        raise full
+    answer_id = (await cursor.one(_INSERT_ANSWER, params))[0]
+    event = {"env_id": counted[0], "ref_id": answer_id, "choice": params["choice"]}
+    await cursor.run(_INSERT_EVENT, event)
+    upcoming = None
+    if lease_next_seconds is not None:
+        me, now = params["me"], params["now"]
+        upcoming = await _lease(cursor, me, counted[0], next_run, lease_next_seconds, now)
+    return answer_id, upcoming
 
 
 async def _why_not_held(cursor: Cursor, params: dict[str, Any]) -> Exception:

@@ -53,7 +53,7 @@ async def lease_query(request: Request, caller: Labelling) -> Response:
     optionally only of one env or run."""
     body = await parse_body(request, LeaseRequest)
     seconds = body.seconds if body.seconds is not None else request.app.state.settings.lease_seconds
-    async with request.app.state.hot.transaction() as cursor:
+    async with request.app.state.hot.atomic() as cursor:
         lease = await leases.lease_query(
             cursor=cursor,
             labeller_id=caller.id,
@@ -80,7 +80,7 @@ async def answer_query(query_id: IdPath, request: Request, caller: Labelling) ->
     """
     body = await parse_body(request, AnswerCreate)
     lease_seconds = request.app.state.settings.lease_seconds if body.lease_next else None
-    async with request.app.state.hot.transaction() as cursor:
+    async with request.app.state.hot.atomic() as cursor:
         answer = await leases.answer_query(
             cursor=cursor,
             labeller_id=caller.id,
