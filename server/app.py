@@ -20,7 +20,7 @@ from server.checkpoint import WalCheckpointer
 from server.config import Settings
 from server.db import Database, is_sqlite_file
 from server.errors import APIError
-from server.gate import API_PREFIX, PUBLIC_PATHS, BodyLimits, Gate
+from server.gate import API_PREFIX, PUBLIC_PATHS, BodyLimits, Gate, TokenChecker
 from server.hotpath import HotPath
 from server.migrate import require_current_schema
 from server.routers import (
@@ -189,6 +189,7 @@ def create_app(settings: Settings | None = None, *, check_schema: bool = True) -
     app.state.settings = settings
     app.state.database = database
     app.state.hot = hot
+    app.state.tokens = TokenChecker(hot)
     app.state.method_table = _method_table()
     _install_error_handlers(app)
     for module in ROUTERS:
@@ -199,7 +200,7 @@ def create_app(settings: Settings | None = None, *, check_schema: bool = True) -
         archive=settings.max_archive_bytes,
         json=settings.max_json_bytes,
     )
-    app.add_middleware(Gate, hot=hot, limits=limits)
+    app.add_middleware(Gate, tokens=app.state.tokens, limits=limits)
     return app
 
 

@@ -7,16 +7,24 @@ spool anything. Bodies without a declared length (chunked) are counted as they a
 off with a 413 at the limit. The token is checked in the database on every request (through
 `server.hotpath`, a single indexed lookup): a revoked or expired token fails on the very next
 request, in every server process.
+
+On PostgreSQL that lookup is a round trip of its own, as long as the lease or answer that
+follows. So for those two calls, with a small declared body and a token this process has
+already found valid, the gate leaves the check to the call itself: its one statement checks
+the token first and refuses (401, nothing done) if it was revoked or has expired since
+(`TokenChecker.deferred`). Any other request, or an unknown token, is checked here.
 """
 
 from __future__ import annotations
 
 import json
+import re
 from dataclasses import dataclass
 
 from starlette.exceptions import HTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
+from server.errors import Unauthorized
 from server.hotpath import SQL, HotPath
 from server.models import utcnow
 from server.tokens import Principal, hash_token
@@ -24,7 +32,12 @@ from server.tokens import Principal, hash_token
 API_PREFIX = "/api/v1"
 PUBLIC_PATHS = frozenset({API_PREFIX + "/health"})
 PRINCIPAL = "principal"  # the request.state attribute the gate sets
+DEFERRED_DIGEST = "token_digest"  # request.state: a token the call must check itself
 MULTIPART_ALLOWANCE = 64 * 1024  # boundaries, part headers and the small form fields
+# The calls that may check their token themselves (PostgreSQL), and their largest body then.
+_SELF_CHECKING = re.compile(API_PREFIX + r"/queries/(lease|[0-9]+/answer)")
+_SELF_CHECKED_BODY = 64 * 1024
+_REMEMBERED = 100_000  # tokens remembered as once valid, per process
 _LOOKUP = SQL(
     "SELECT l.id, l.name, l.role, t.revoked_at, t.expires_at, "
     "CASE WHEN t.revoked_at IS NOT NULL THEN 'revoked' "
@@ -60,12 +73,59 @@ class Refusal(Exception):
         self.status, self.detail = status, detail
 
 
+class TokenChecker:
+    """The caller of a token, looked up in the database (never decided by a cache)."""
+
+    def __init__(self, hot: HotPath) -> None:
+        self.hot = hot
+        # Digests found valid in this process: only a hint that the call may check itself.
+        self._valid_once: dict[str, Principal] = {}
+
+    async def principal(self, digest: str) -> Principal:
+        """Raises: Refusal: 401, unknown, revoked or expired token."""
+        now = self.hot.stamp(utcnow())
+        row = await self.hot.lookup(_LOOKUP, {"digest": digest, "now": now})
+        if row is None or row[5] != "ok":
+            self._valid_once.pop(digest, None)
+        if row is None:
+            raise Refusal(401, "invalid token")
+        if row[5] != "ok":
+            when = self.hot.parse_time(row[3] if row[5] == "revoked" else row[4])
+            stamp = when.isoformat() if when is not None else "an unknown time"
+            raise Refusal(401, f"token {row[5]} at {stamp}; ask an admin for a new one")
+        principal = Principal(id=row[0], name=row[1], role=row[2])
+        if len(self._valid_once) >= _REMEMBERED:
+            self._valid_once.clear()
+        self._valid_once[digest] = principal
+        return principal
+
+    def deferred(
+        self, method: str, path: str, length: bytes | None, digest: str
+    ) -> Principal | None:
+        """The principal, if this request's own statement may check its token instead."""
+        if self.hot.dialect != "postgresql" or method != "POST":
+            return None
+        if length is None or not length.isdigit() or int(length) > _SELF_CHECKED_BODY:
+            return None  # the body is read before the check: only a small, declared one
+        if not _SELF_CHECKING.fullmatch(path):
+            return None
+        return self._valid_once.get(digest)
+
+    async def refusal(self, digest: str) -> Exception:
+        """The 401 for a token its call found no longer valid, worded as the gate words it."""
+        try:
+            await self.principal(digest)
+        except Refusal as refusal:
+            return Unauthorized(refusal.detail)
+        return Unauthorized("the token was refused; send the request again")
+
+
 class Gate:
     """ASGI middleware: authenticate, then pass on with a receive that enforces the limit."""
 
-    def __init__(self, app: ASGIApp, *, hot: HotPath, limits: BodyLimits) -> None:
+    def __init__(self, app: ASGIApp, *, tokens: TokenChecker, limits: BodyLimits) -> None:
         self.app = app
-        self.hot = hot
+        self.tokens = tokens
         self.limits = limits
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
@@ -78,27 +138,27 @@ class Gate:
         try:
             _check_declared_length(headers.get(b"content-length"), limit)
             if path.startswith(API_PREFIX + "/") and path not in PUBLIC_PATHS:
-                principal = await self._authenticate(headers.get(b"authorization", b""))
-                scope.setdefault("state", {})[PRINCIPAL] = principal
+                digest = _digest(headers.get(b"authorization", b""))
+                state = scope.setdefault("state", {})
+                length = headers.get(b"content-length")
+                principal = self.tokens.deferred(method, path, length, digest)
+                if principal is not None:
+                    state[DEFERRED_DIGEST] = digest
+                else:
+                    principal = await self.tokens.principal(digest)
+                state[PRINCIPAL] = principal
         except Refusal as refusal:
             await _refuse(send, refusal)
             return
         await self.app(scope, _limited(receive, limit), send)
 
-    async def _authenticate(self, header: bytes) -> Principal:
-        scheme, _, token = header.decode("latin-1").partition(" ")
-        token = token.strip()
-        if scheme.lower() != "bearer" or not token:
-            raise Refusal(401, "missing bearer token: send 'Authorization: Bearer <token>'")
-        now = self.hot.stamp(utcnow())
-        row = await self.hot.lookup(_LOOKUP, {"digest": hash_token(token), "now": now})
-        if row is None:
-            raise Refusal(401, "invalid token")
-        if row[5] != "ok":
-            when = self.hot.parse_time(row[3] if row[5] == "revoked" else row[4])
-            stamp = when.isoformat() if when is not None else "an unknown time"
-            raise Refusal(401, f"token {row[5]} at {stamp}; ask an admin for a new one")
-        return Principal(id=row[0], name=row[1], role=row[2])
+
+def _digest(header: bytes) -> str:
+    scheme, _, token = header.decode("latin-1").partition(" ")
+    token = token.strip()
+    if scheme.lower() != "bearer" or not token:
+        raise Refusal(401, "missing bearer token: send 'Authorization: Bearer <token>'")
+    return hash_token(token)
 
 
 def _check_declared_length(value: bytes | None, limit: int) -> None:

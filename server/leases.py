@@ -17,7 +17,7 @@ from __future__ import annotations
 from datetime import UTC, datetime
 from typing import Any
 
-from server.errors import Conflict, NotFound
+from server.errors import Conflict, NotFound, Unauthorized
 from server.hotpath import SQL, Cursor, Refused
 from server.models import utcnow
 from server.schemas import AnswerPublic, Choice, FragmentRef, QueryLease
@@ -87,13 +87,20 @@ _INSERT_EVENT = SQL(
 # PostgreSQL: the whole call, one statement (migration 0003); rows laid out as _SELECT's.
 _LEASE_CALL = SQL(
     "SELECT * FROM leopard_lease(:me::integer, :env::text, :run::text, :now::float8, "
-    ":expires_at::float8)"
+    ":expires_at::float8, :token::text, :stamp::timestamp)"
 )
 _ANSWER_CALL = SQL(
     "SELECT * FROM leopard_answer(:me::integer, :query_id::integer, :choice::text, "
     ":seconds::float8, :created_at::timestamp, :now::float8, :next_expires_at::float8, "
-    ":next_run::text)"
+    ":next_run::text, :token::text)"
 )
+_REFUSALS = {"LP401": "token", "LP404": "env", "LP409": "full"}
+
+
+class TokenRefused(Unauthorized):
+    """The token the gate left to this call to check (`server.gate`) is no longer valid;
+    nothing was done."""
+
 
 _QUERY_STATE = SQL("SELECT withdrawn_at FROM queries WHERE id = :query_id")
 _MY_ANSWER = SQL(
@@ -111,23 +118,26 @@ async def lease_query(
     seconds: float,
     now: float,
     run: str | None = None,
+    token_digest: str | None = None,
 ) -> QueryLease | None:
     """Lease the best query for this labeller, or renew the one it already holds.
 
     The best query is open, not answered by this labeller, has room for another answer once
     others' live leases are counted, and has the highest priority (oldest first among equals);
-    with ``env_name`` or ``run``, only that env's or run's queries count.
+    with ``env_name`` or ``run``, only that env's or run's queries count. ``token_digest``:
+    a token to check first, in the same statement (PostgreSQL; see `server.gate`).
 
     Raises:
-        NotFound: unknown env.
+        NotFound: unknown env.  TokenRefused: ``token_digest`` is revoked or expired.
     """
     unknown = NotFound(f"unknown env {env_name!r}; register it first with POST /api/v1/envs")
     if cursor.dialect == "postgresql":
         params = {"me": labeller_id, "env": env_name, "run": run, "now": now}
+        params |= {"token": token_digest, "stamp": cursor.stamp(utcnow())}
         try:
             row = await cursor.one(_LEASE_CALL, params | {"expires_at": now + seconds})
-        except Refused:
-            raise unknown from None
+        except Refused as refused:
+            raise _refusal(refused, {"env": unknown}) from None
         return None if row is None else _as_lease(row, now + seconds)
     env_id = None
     if env_name is not None:
@@ -181,16 +191,18 @@ async def answer_query(
     now: float,
     lease_next_seconds: float | None = None,
     next_run: str | None = None,
+    token_digest: str | None = None,
 ) -> AnswerPublic:
     """Record an answer to a query this labeller holds a live lease on, and announce it.
 
     With ``lease_next_seconds``, the same transaction also leases this labeller's next query
     of the same env (and of ``next_run``, if given) for that long (returned as ``next``),
-    saving a round trip per answer.
+    saving a round trip per answer. ``token_digest`` as for `lease_query`.
 
     Raises:
         NotFound: no such query.  Conflict: already answered, lease expired or never held,
             query withdrawn, or the query already has all the answers it wants.
+        TokenRefused: ``token_digest`` is revoked or expired.
     """
     params: dict[str, Any] = {"me": labeller_id, "query_id": query_id, "now": now}
     full = Conflict(f"query {query_id} already has all the answers it wants")
@@ -200,9 +212,9 @@ async def answer_query(
         next_expires_at = None if lease_next_seconds is None else now + lease_next_seconds
         call = params | answer | {"next_run": next_run, "next_expires_at": next_expires_at}
         try:
-            row = await cursor.one(_ANSWER_CALL, call)
-        except Refused:
-            raise full from None
+            row = await cursor.one(_ANSWER_CALL, call | {"token": token_digest})
+        except Refused as refused:
+            raise _refusal(refused, {"full": full}) from None
         if row is None:
             raise await _why_not_held(cursor, params)
         answer_id = row[0]
@@ -245,6 +257,16 @@ async def _answer_here(
         me, now = params["me"], params["now"]
         upcoming = await _lease(cursor, me, counted[0], next_run, lease_next_seconds, now)
     return answer_id, upcoming
+
+
+def _refusal(refused: Refused, errors: dict[str, Exception]) -> Exception:
+    """The error for a server-side function's refusal (its SQLSTATE, migration 0003)."""
+    kind = _REFUSALS.get(refused.sqlstate)
+    if kind == "token":
+        return TokenRefused("token revoked or expired")
+    if kind in errors:
+        return errors[kind]
+    return RuntimeError(f"unexpected refusal {refused.sqlstate} from the database")
 
 
 async def _why_not_held(cursor: Cursor, params: dict[str, Any]) -> Exception:

@@ -7,8 +7,11 @@ database, so each call is one statement and its own transaction. They are ``VOLA
 (the default), so each statement in them takes a fresh snapshot: the room check after locking
 a candidate sees every lease committed by the lock's earlier holders, as before.
 
-A refusal raises SQLSTATE ``LP404`` (unknown env) or ``LP409`` (the query has all its answers),
-which rolls the whole statement back; the caller words the message. SQLite is untouched.
+A refusal raises SQLSTATE ``LP401`` (the token the gate left to the call is no longer valid),
+``LP404`` (unknown env) or ``LP409`` (the query has all its answers), which rolls the whole
+statement back; the caller words the message. A lease alone commits without waiting for the
+disk (``synchronous_commit`` off for that transaction only): see ``leopard_lease``. SQLite is
+untouched.
 
 Revision ID: 0003
 Revises: 0002
@@ -76,6 +79,17 @@ def _candidate(*, skip: str, lock: str) -> str:
 
 _SKIPPED = "AND NOT (q.id = ANY(v_skip))"
 
+# p_token: the SHA-256 of the caller's token when the gate left its check to this call (a
+# token this server process had seen valid), so a revoked or expired one is refused here,
+# with nothing done, without a round trip of its own.
+_CHECK_TOKEN = """
+  IF p_token IS NOT NULL AND NOT EXISTS (
+    SELECT 1 FROM tokens t WHERE t.token_hash = p_token AND t.revoked_at IS NULL
+      AND (t.expires_at IS NULL OR t.expires_at > p_stamp)
+  ) THEN
+    RAISE EXCEPTION 'token refused' USING ERRCODE = 'LP401';
+  END IF;"""
+
 _TAKE_LEASE = f"""
 CREATE OR REPLACE FUNCTION leopard_take_lease(
     p_me integer, p_env_id integer, p_run text, p_now double precision,
@@ -124,11 +138,15 @@ END $$;
 
 _LEASE = f"""
 CREATE OR REPLACE FUNCTION leopard_lease(
-    p_me integer, p_env text, p_run text, p_now double precision, p_expires_at double precision
+    p_me integer, p_env text, p_run text, p_now double precision, p_expires_at double precision,
+    p_token text, p_stamp timestamp
 ) RETURNS TABLE ({_LEASE_COLUMNS}) LANGUAGE plpgsql AS $$
 DECLARE
   v_env_id integer;
-BEGIN
+BEGIN{_CHECK_TOKEN}
+  -- A lease is disposable (lost in a crash, the query is simply leased again; an answer
+  -- needs it, and its own durable commit flushes it too), so it does not wait for the disk.
+  PERFORM set_config('synchronous_commit', 'off', TRUE);
   IF p_env IS NOT NULL THEN
     SELECT id INTO v_env_id FROM envs WHERE name = p_env;
     IF NOT FOUND THEN
@@ -144,12 +162,13 @@ _ANSWER = f"""
 CREATE OR REPLACE FUNCTION leopard_answer(
     p_me integer, p_query_id integer, p_choice text, p_seconds double precision,
     p_created_at timestamp, p_now double precision,
-    p_next_expires_at double precision, p_next_run text
+    p_next_expires_at double precision, p_next_run text, p_token text
 ) RETURNS TABLE (answer_id integer, {_LEASE_COLUMNS}) LANGUAGE plpgsql AS $$
 DECLARE
   v_env_id integer;
   v_answer_id integer;
-BEGIN
+  p_stamp timestamp := p_created_at;
+BEGIN{_CHECK_TOKEN}
   DELETE FROM leases
   WHERE query_id = p_query_id AND labeller_id = p_me AND expires_at > p_now;
   IF NOT FOUND THEN

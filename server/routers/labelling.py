@@ -17,6 +17,7 @@ from pydantic import BaseModel, ValidationError
 
 from server import leases
 from server.deps import IdPath, Labelling, errors
+from server.gate import DEFERRED_DIGEST
 from server.schemas import AnswerCreate, AnswerPublic, LeaseRequest, QueryLease
 
 router = APIRouter(tags=["labelling"])
@@ -53,15 +54,20 @@ async def lease_query(request: Request, caller: Labelling) -> Response:
     optionally only of one env or run."""
     body = await parse_body(request, LeaseRequest)
     seconds = body.seconds if body.seconds is not None else request.app.state.settings.lease_seconds
-    async with request.app.state.hot.atomic() as cursor:
-        lease = await leases.lease_query(
-            cursor=cursor,
-            labeller_id=caller.id,
-            env_name=body.env,
-            run=body.run,
-            seconds=seconds,
-            now=time.time(),
-        )
+    digest = getattr(request.state, DEFERRED_DIGEST, None)
+    try:
+        async with request.app.state.hot.atomic() as cursor:
+            lease = await leases.lease_query(
+                cursor=cursor,
+                labeller_id=caller.id,
+                env_name=body.env,
+                run=body.run,
+                seconds=seconds,
+                now=time.time(),
+                token_digest=digest,
+            )
+    except leases.TokenRefused:
+        raise await request.app.state.tokens.refusal(digest) from None
     return Response(status_code=204) if lease is None else _json(lease)
 
 
@@ -80,16 +86,21 @@ async def answer_query(query_id: IdPath, request: Request, caller: Labelling) ->
     """
     body = await parse_body(request, AnswerCreate)
     lease_seconds = request.app.state.settings.lease_seconds if body.lease_next else None
-    async with request.app.state.hot.atomic() as cursor:
-        answer = await leases.answer_query(
-            cursor=cursor,
-            labeller_id=caller.id,
-            labeller_name=caller.name,
-            query_id=query_id,
-            choice=body.choice,
-            seconds=body.seconds,
-            now=time.time(),
-            lease_next_seconds=lease_seconds,
-            next_run=body.next_run,
-        )
+    digest = getattr(request.state, DEFERRED_DIGEST, None)
+    try:
+        async with request.app.state.hot.atomic() as cursor:
+            answer = await leases.answer_query(
+                cursor=cursor,
+                labeller_id=caller.id,
+                labeller_name=caller.name,
+                query_id=query_id,
+                choice=body.choice,
+                seconds=body.seconds,
+                now=time.time(),
+                lease_next_seconds=lease_seconds,
+                next_run=body.next_run,
+                token_digest=digest,
+            )
+    except leases.TokenRefused:
+        raise await request.app.state.tokens.refusal(digest) from None
     return _json(answer, status_code=201)

@@ -11,10 +11,11 @@ from pathlib import Path
 
 import httpx
 import pytest
-from sqlalchemy import update
+from sqlalchemy import text, update
 
 from server.db import Database
 from server.models import Token, utcnow
+from tests.server.helpers import new_env, trajectory
 from tests.support.server_process import (
     ServerProcess,
     database_kinds,
@@ -63,6 +64,60 @@ def test_a_token_revoked_over_the_api_fails_on_the_very_next_request(
         headers={"Authorization": f"Bearer {created.token}"},
     )
     assert "revoked" in response.json()["detail"]
+
+
+def test_a_token_revoked_while_labelling_fails_on_the_next_lease_and_answer(
+    two_worker_server: ServerProcess,
+) -> None:
+    """On PostgreSQL a lease or answer checks a token its process has seen valid inside its
+    own statement, not at the gate: a revocation still ends it on the next call, with
+    nothing leased or answered."""
+    trainer = two_worker_server.client("trainer")
+    env = new_env(trainer)
+    stored = trainer.upload_trajectory(env, trajectory(40))
+    for start in range(REQUESTS_AFTER + 1):
+        trainer.create_query(env, (stored.id, start, 8), (stored.id, start + 1, 8))
+    admin = two_worker_server.client("admin")
+    created = admin.create_token("revoked-while-labelling", "labeller")
+    headers = {"Authorization": f"Bearer {created.token}"}
+
+    def call(path: str, body: dict[str, object]) -> httpx.Response:
+        # A new connection each time, so the calls reach every worker process.
+        return httpx.post(f"{two_worker_server.url}/api/v1{path}", json=body, headers=headers)
+
+    lease = call("/queries/lease", {"env": env}).json()
+    answer = {"choice": "a", "seconds": 1.0, "lease_next": True}
+    for _ in range(REQUESTS_AFTER - 1):
+        assert call("/queries/lease", {"env": env}).json()["query_id"] == lease["query_id"]
+        lease = call(f"/queries/{lease['query_id']}/answer", answer).json()["next"]
+    admin.revoke_tokens(created.prefix or "")
+    for path, body in [
+        ("/queries/lease", {"env": env}),
+        (f"/queries/{lease['query_id']}/answer", answer),
+    ] * 4:
+        response = call(path, body)
+        assert response.status_code == 401, response.text
+        assert "revoked" in response.json()["detail"]
+    answered = trainer.feedback(env, limit=1000).items
+    assert len(answered) == REQUESTS_AFTER - 1
+    held = labeller_leases(two_worker_server.db_url, "revoked-while-labelling")
+    assert held == [lease["query_id"]]  # the lease held at the revocation, nothing new
+
+
+def labeller_leases(db_url: str, name: str) -> list[int]:
+    database = Database(db_url)
+    try:
+        with database.reader() as session:
+            rows = session.execute(
+                text(
+                    "SELECT l.query_id FROM leases l JOIN labellers b ON b.id = l.labeller_id "
+                    "WHERE b.name = :name"
+                ),
+                {"name": name},
+            )
+            return [row[0] for row in rows]
+    finally:
+        database.dispose()
 
 
 def test_leopard_token_revoke_by_name_ends_every_token_of_that_labeller(
