@@ -15,6 +15,11 @@ The load generator runs in a second process (``multiprocessing``, spawn) with on
 ``LEOPARD_TEST_DATABASE_URL`` (as the tests do) and prints its ``synchronous_commit`` and
 ``fsync`` settings beside the figures.
 
+Beside each saturated figure: the CPU time (user + system, from ``/proc``) that the server's
+processes, the database's processes (a PostgreSQL cluster on this machine) and the load
+generator spent per request, and the cores they kept busy together, which shows what a
+figure is limited by.
+
 Usage: ``python benchmarks/bench_labelling.py [--seconds 10] [--open-seconds 60]
 [--backend sqlite|postgresql] [--labellers 8] [--workers 1]``
 """
@@ -25,6 +30,7 @@ import argparse
 import http.client
 import json
 import multiprocessing
+import os
 import statistics
 import sys
 import tempfile
@@ -142,20 +148,57 @@ def _open_loop(port: int, tokens: list[str], seconds: float, period: float) -> d
     return {"latencies": latencies, "errors": errors}
 
 
-def load_generator(port: int, tokens: list[str], args: dict[str, Any], out: Any) -> None:
+def _process_cpu(roots: list[int]) -> dict[int, float]:
+    """CPU seconds (user + system) of every live process in the trees under ``roots``."""
+    parents: dict[int, int] = {}
+    seconds: dict[int, float] = {}
+    tick = os.sysconf("SC_CLK_TCK")
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f"/proc/{entry}/stat") as stat:
+                fields = stat.read().rsplit(")", 1)[1].split()
+        except OSError:  # gone meanwhile
+            continue
+        parents[int(entry)] = int(fields[1])
+        seconds[int(entry)] = (int(fields[11]) + int(fields[12])) / tick
+    inside, grown = set(roots), set(roots)
+    while grown:  # one generation of children per pass
+        grown = {child for child, parent in parents.items() if parent in grown} - inside
+        inside |= grown
+    return {pid: seconds[pid] for pid in inside if pid in seconds}
+
+
+def _cpu_spent(before: dict[int, float], after: dict[int, float]) -> float:
+    return sum(value - before.get(pid, 0.0) for pid, value in after.items())
+
+
+def load_generator(
+    port: int, tokens: list[str], args: dict[str, Any], out: Any, roots: dict[str, list[int]]
+) -> None:
     """Runs in the second process: pings and saturated labelling, then the open loop.
 
     Ping and label phases alternate in one-second slices so that whatever else the machine is
-    doing weighs on both sides of the ratio alike.
+    doing weighs on both sides of the ratio alike. ``roots``: the server's and the database's
+    process ids, whose CPU time each slice adds to its kind of work.
     """
     closed = tokens[: args["labellers"]]
     _closed_loop(port, closed, 0.5, "ping")  # warm-up: connections, token cache
     _closed_loop(port, closed, 0.5, "label")
-    counts = dict.fromkeys(["ping", "label", "label-next"], 0)
+    kinds = ["ping", "label", "label-next"]
+    counts = dict.fromkeys(kinds, 0)
+    cpu = {work: dict.fromkeys([*roots, "load generator", "wall"], 0.0) for work in kinds}
     for _ in range(int(args["seconds"])):
         for work in counts:
+            before = {name: _process_cpu(pids) for name, pids in roots.items()}
+            began, began_cpu = time.perf_counter(), time.process_time()
             counts[work] += _closed_loop(port, closed, 1.0, work)
-    result: dict[str, Any] = {"counts": counts}
+            cpu[work]["load generator"] += time.process_time() - began_cpu
+            cpu[work]["wall"] += time.perf_counter() - began
+            for name, pids in roots.items():
+                cpu[work][name] += _cpu_spent(before[name], _process_cpu(pids))
+    result: dict[str, Any] = {"counts": counts, "cpu": cpu}
     if args["open_seconds"] > 0:
         result |= _open_loop(port, tokens[args["labellers"] :], args["open_seconds"], period=2.0)
     out.put(result)
@@ -191,6 +234,22 @@ def percentile(values: list[float], q: float) -> float:
     return ordered[min(len(ordered) - 1, round(q * (len(ordered) - 1)))]
 
 
+def _database_processes(db_url: str) -> list[int]:
+    """The PostgreSQL postmaster's pid, if the cluster runs on this machine (else none)."""
+    database = Database(db_url)
+    try:
+        if database.is_sqlite:
+            return []  # SQLite works inside the server's processes
+        with database.engine.connect() as connection:
+            directory = connection.execute(text("SHOW data_directory")).scalar()
+        with open(Path(str(directory)) / "postmaster.pid") as pidfile:
+            return [int(pidfile.readline())]
+    except OSError:
+        return []
+    finally:
+        database.dispose()
+
+
 def _durability(db_url: str) -> str:
     """What a commit waits for on this database (printed beside the figures)."""
     database = Database(db_url)
@@ -221,9 +280,11 @@ def measure(args: argparse.Namespace, workers: int, open_seconds: float) -> dict
         context = multiprocessing.get_context("spawn")
         out = context.Queue()
         options = {"seconds": args.seconds, "open_seconds": open_seconds}
+        assert server.process is not None
+        roots = {"server": [server.process.pid], "database": _database_processes(url)}
         process = context.Process(
             target=load_generator,
-            args=(server.port, tokens, options | {"labellers": args.labellers}, out),
+            args=(server.port, tokens, options | {"labellers": args.labellers}, out, roots),
         )
         process.start()
         result: dict[str, Any] = out.get()
@@ -246,6 +307,14 @@ def report(args: argparse.Namespace, workers: int, result: dict[str, Any]) -> fl
         f"  answer with lease_next (1 call per answer): {chained:.0f} answers/s, "
         f"ratio {chained / pings:.3f} (goal >= 0.45 on SQLite, >= 0.35 on PostgreSQL)"
     )
+    for work, spent in result["cpu"].items():
+        done = max(1, result["counts"][work])
+        parts = [f"{name} {1000 * value / done:.2f}" for name, value in spent.items()]
+        busy = sum(value for name, value in spent.items() if name != "wall") / spent["wall"]
+        print(
+            f"  CPU ms per {work} ({', '.join(parts[:-1])}): "
+            f"{busy:.2f} of {os.cpu_count()} cores busy with it"
+        )
     if "latencies" in result:
         latencies = [1000 * v for v in result["latencies"]]
         print(

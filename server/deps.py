@@ -61,15 +61,23 @@ async def current_principal(request: Request) -> Principal:
     return principal
 
 
+def authorize(request: Request, *roles: str) -> Principal:
+    """The caller, if their role grants one of ``roles`` (403 otherwise). Called directly by
+    the labelling routes, which save FastAPI's dependency solving; `require` for the rest."""
+    principal = getattr(request.state, PRINCIPAL, None)
+    if principal is None:
+        raise Unauthorized("missing bearer token: send 'Authorization: Bearer <token>'")
+    if not ROLE_GRANTS[principal.role] & set(roles):
+        wanted = " or ".join(roles)
+        raise Forbidden(f"this call needs the {wanted} role; your token is a {principal.role}")
+    return principal
+
+
 def require(*roles: str) -> Callable[[Request], Coroutine[Any, Any, Principal]]:
     """A dependency admitting callers whose role grants one of ``roles`` (403 otherwise)."""
 
     async def dependency(request: Request) -> Principal:
-        principal = await current_principal(request)
-        if not ROLE_GRANTS[principal.role] & set(roles):
-            wanted = " or ".join(roles)
-            raise Forbidden(f"this call needs the {wanted} role; your token is a {principal.role}")
-        return principal
+        return authorize(request, *roles)
 
     return dependency
 

@@ -2,8 +2,9 @@
 
 They are the server's hot path, so they skip what costs FastAPI more than the database work
 (per call ~0.2 ms of dependency solving, body decoding and response-model passes): the body is
-parsed by pydantic straight from the raw bytes, app state is read directly, and the reply is
-serialised once. The OpenAPI document still describes both bodies and replies.
+parsed by pydantic straight from the raw bytes, app state and the caller's role are read
+directly, and the reply is serialised once. The OpenAPI document still describes both bodies
+and replies.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from fastapi.exceptions import RequestValidationError
 from pydantic import BaseModel, ValidationError
 
 from server import leases
-from server.deps import IdPath, Labelling, errors
+from server.deps import IdPath, authorize, errors
 from server.gate import DEFERRED_DIGEST
 from server.schemas import AnswerCreate, AnswerPublic, LeaseRequest, QueryLease
 
@@ -49,9 +50,10 @@ def _json(model: BaseModel, status_code: int = 200) -> Response:
     responses=errors(403, 404, body=True) | {204: {"description": "nothing to label right now"}},
     openapi_extra=_body_schema(LeaseRequest),
 )
-async def lease_query(request: Request, caller: Labelling) -> Response:
+async def lease_query(request: Request) -> Response:
     """Lease the highest-priority query you have not answered (or renew the one you hold),
     optionally only of one env or run."""
+    caller = authorize(request, "labeller")
     body = await parse_body(request, LeaseRequest)
     seconds = body.seconds if body.seconds is not None else request.app.state.settings.lease_seconds
     digest = getattr(request.state, DEFERRED_DIGEST, None)
@@ -78,12 +80,13 @@ async def lease_query(request: Request, caller: Labelling) -> Response:
     responses=errors(403, 404, 409, body=True),
     openapi_extra=_body_schema(AnswerCreate),
 )
-async def answer_query(query_id: IdPath, request: Request, caller: Labelling) -> Response:
+async def answer_query(query_id: IdPath, request: Request) -> Response:
     """Answer a query you hold a live lease on; a second answer, a lost lease or a withdrawn
     query is a 409.
 
     With ``lease_next`` the reply's ``next`` is your next lease in the same env (or null).
     """
+    caller = authorize(request, "labeller")
     body = await parse_body(request, AnswerCreate)
     lease_seconds = request.app.state.settings.lease_seconds if body.lease_next else None
     digest = getattr(request.state, DEFERRED_DIGEST, None)

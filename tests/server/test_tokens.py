@@ -86,15 +86,16 @@ def test_a_token_revoked_while_labelling_fails_on_the_next_lease_and_answer(
         return httpx.post(f"{two_worker_server.url}/api/v1{path}", json=body, headers=headers)
 
     lease = call("/queries/lease", {"env": env}).json()
-    answer = {"choice": "a", "seconds": 1.0, "lease_next": True}
+    answer: dict[str, object] = {"choice": "a", "seconds": 1.0, "lease_next": True}
     for _ in range(REQUESTS_AFTER - 1):
         assert call("/queries/lease", {"env": env}).json()["query_id"] == lease["query_id"]
         lease = call(f"/queries/{lease['query_id']}/answer", answer).json()["next"]
     admin.revoke_tokens(created.prefix or "")
-    for path, body in [
+    calls: list[tuple[str, dict[str, object]]] = [
         ("/queries/lease", {"env": env}),
         (f"/queries/{lease['query_id']}/answer", answer),
-    ] * 4:
+    ]
+    for path, body in calls * 4:
         response = call(path, body)
         assert response.status_code == 401, response.text
         assert "revoked" in response.json()["detail"]
