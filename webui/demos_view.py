@@ -141,6 +141,7 @@ class DemonstrationsView:
 
     def stop(self) -> None:
         self.player.stop()
+        self.recorder.stop()
         self._stop.set()
 
     def _watch_envs(self) -> None:

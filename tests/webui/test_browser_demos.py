@@ -1,8 +1,10 @@
 """Demonstrations in a real browser: upload (valid and invalid), list, play, rank in tiers,
-delete, reload; and a demonstration recorded by playing with the arrow keys."""
+delete, reload; and demonstrations recorded by playing with the arrow keys, step by step and
+in real time."""
 
 from __future__ import annotations
 
+import re
 import time
 from pathlib import Path
 from typing import Any
@@ -13,6 +15,7 @@ from server.arrays import encode_npz
 from server.client import LeopardAPIError
 from tests.support.server_process import ServerProcess
 from tests.webui.support import chromium, record_episode, register_env, running_ui, screenshot
+from trainer.envs.ref import EnvRef
 
 pytestmark = pytest.mark.browser
 ENV = "leopard/CliffWalking-v0"
@@ -145,3 +148,85 @@ def test_a_demonstration_recorded_with_the_arrow_keys_reaches_the_server(
     assert arrays["actions"].tolist() == [0, 1, 1, 2]  # CliffWalking: 0 up, 1 right, 2 down
     assert arrays["observations"].tolist() == [36, 24, 25, 26, 36]
     assert arrays["rewards"].tolist()[-1] == -100  # the fall into the cliff
+
+
+def recorded_steps(page: Any) -> int:
+    """The step count of the recording on the page ("Recording: N steps · …")."""
+    text = page.get_by_text(re.compile(r"^Recording: \d+ steps")).first.inner_text()
+    return int(re.search(r"Recording: (\d+) steps", text).group(1))  # type: ignore[union-attr]
+
+
+def wait_for_steps(page: Any, at_least: int) -> None:
+    page.wait_for_function(
+        """n => [...document.querySelectorAll('p')].some(p => {
+            const m = p.innerText.match(/^Recording: (\\d+) steps/);
+            return m && Number(m[1]) >= n;
+        })""",
+        arg=at_least,
+        timeout=60_000,
+    )
+
+
+def replay(env_id: str, actions: list[int]) -> tuple[list[int], list[float]]:
+    """The observations and rewards that ``actions`` give in a fresh env."""
+    with EnvRef(env_id).make() as env:
+        observation, _ = env.reset(seed=0)
+        observations, rewards = [int(observation)], []
+        for action in actions:
+            observation, reward, *_ = env.step(action)
+            observations.append(int(observation))
+            rewards.append(float(reward))
+    return observations, rewards
+
+
+def test_a_demonstration_played_in_real_time_is_stored_as_played(
+    server: ServerProcess, tmp_path: Path
+) -> None:
+    register_env(server.client("admin"), ENV)
+    labeller = server.client("labeller")
+    with (
+        chromium() as browser,
+        running_ui(
+            server.url, tmp_path / "cache", token=server.tokens["labeller"], log=tmp_path / "ui.log"
+        ) as ui,
+    ):
+        page = browser.new_page(viewport={"width": 1400, "height": 900})
+        open_demos(page, ui.url)
+        page.get_by_label("Play mode", exact=True).click()
+        page.get_by_role("option", name="in real time", exact=True).click()
+        # The key map says what happens with no arrow pressed: CliffWalking has no "do nothing".
+        page.get_by_text("it waits for the first arrow").wait_for(timeout=30_000)
+        assert page.get_by_label("Steps per second", exact=True).input_value() == "4"  # render_fps
+        page.get_by_role("button", name="Start recording").click()
+        page.get_by_text("waiting for the first arrow").last.wait_for(timeout=30_000)
+        assert recorded_steps(page) == 0
+
+        # Up keeps going up (into the top wall, where it stays), then right along the top row.
+        page.keyboard.press("ArrowUp")
+        wait_for_steps(page, 4)
+        page.keyboard.press("ArrowRight")
+        page.get_by_text("in real time: → move right").wait_for(timeout=30_000)
+        turned = recorded_steps(page)  # no up after this
+        wait_for_steps(page, turned + 3)
+        page.keyboard.press("Space")  # pause: the count holds until Space again
+        page.get_by_text("paused (Space resumes)").wait_for(timeout=30_000)
+        paused_at = recorded_steps(page)
+        page.keyboard.press("Space")
+        wait_for_steps(page, paused_at + 1)
+        page.get_by_role("button", name="Pause [space]").click()
+        page.get_by_text("paused (Space resumes)").wait_for(timeout=30_000)
+        shown = recorded_steps(page)
+        screenshot(page, "demonstrations-recording-real-time")
+        page.get_by_role("button", name="Keep as positive demo").click()
+        page.get_by_text("Stored the recording as positive demonstration").wait_for(timeout=30_000)
+    (demo,) = labeller.list_demonstrations(ENV, "positive")
+    arrays = labeller.get_demonstration_arrays(demo.id)
+    actions = arrays["actions"].tolist()
+    assert len(actions) == shown  # what the page showed when paused is what was stored
+    assert len(arrays["observations"]) == shown + 1 and len(arrays["rewards"]) == shown
+    ups = actions.index(1)  # CliffWalking: 0 up, 1 right
+    assert ups >= 4 and actions == [0] * ups + [1] * (shown - ups)
+    assert shown - ups >= 4  # right before the pause, and again after it
+    observations, rewards = replay(ENV, actions)
+    assert arrays["observations"].tolist() == observations
+    assert arrays["rewards"].tolist() == rewards
