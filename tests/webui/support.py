@@ -7,7 +7,7 @@ import os
 import subprocess
 import sys
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import AbstractContextManager, contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -19,7 +19,7 @@ import trainer.envs
 from server.client import LeopardClient
 from server.schemas import EnvPublic
 from tests.support.processes import stop_process, wait_until_answering
-from tests.support.server_process import free_port
+from tests.support.server_process import ServerProcess, free_port
 from trainer.envs.ref import EnvRef
 
 CHROMIUM = "/usr/bin/chromium"
@@ -34,6 +34,7 @@ CHROMIUM_ARGS = [
 ]
 # Every view at 1400x900, kept as CI artifacts (the directory is made by the tests).
 SCREENSHOTS = Path(__file__).resolve().parents[2] / "build" / "screenshots"
+SCREEN = {"width": 1400, "height": 900}
 
 
 def record_episode(env_id: str, n_steps: int, *, seed: int) -> dict[str, np.ndarray]:
@@ -147,6 +148,15 @@ def running_ui(
         ui.stop()
 
 
+def ui_for(
+    server: ServerProcess, tmp_path: Path, *, token: str | None = None
+) -> AbstractContextManager[UIProcess]:
+    """A `leopard ui` of ``server`` whose browsers sign in with ``token`` (default: the test
+    labeller's), with its cache and its log (``ui.log``) in ``tmp_path``."""
+    token = token or server.tokens["labeller"]
+    return running_ui(server.url, tmp_path / "cache", token=token, log=tmp_path / "ui.log")
+
+
 @contextmanager
 def chromium() -> Iterator[Any]:
     """A headless Debian chromium driven by Playwright (never a downloaded browser)."""
@@ -171,3 +181,22 @@ def token_field(page: Any) -> Any:
     """The sign-in form's token input (found by its label: viser keeps other inputs in the
     page, such as its connection dialog's server URL, that may be visible for a moment)."""
     return page.get_by_text("Token", exact=True).locator("xpath=following::input[1]")
+
+
+def wait_text(page: Any, text: str, *, timeout: float = 30_000) -> Any:
+    """The first element showing ``text``, once it shows."""
+    locator = page.get_by_text(text).first
+    locator.wait_for(timeout=timeout)
+    return locator
+
+
+def query_on_screen(page: Any) -> int:
+    """The id of the query whose pair is on screen."""
+    return int(page.locator("[data-query]").get_attribute("data-query"))
+
+
+def open_demos(page: Any, url: str) -> None:
+    """Load the page and open its demonstrations tab."""
+    page.goto(url)
+    page.get_by_role("tab", name="Demonstrations").click()
+    page.get_by_role("button", name="Upload positive demo (.npz)").wait_for(timeout=60_000)

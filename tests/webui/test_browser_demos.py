@@ -14,7 +14,7 @@ import pytest
 from server.arrays import encode_npz
 from server.client import LeopardAPIError
 from tests.support.server_process import ServerProcess
-from tests.webui.support import chromium, record_episode, register_env, running_ui, screenshot
+from tests.webui.support import SCREEN, open_demos, record_episode, register_env, screenshot, ui_for
 from trainer.envs.ref import EnvRef
 
 pytestmark = pytest.mark.browser
@@ -33,13 +33,7 @@ def choose_tier(page: Any, demo_id: int, tier: str) -> None:
     page.get_by_role("option", name=tier, exact=True).click()
 
 
-def open_demos(page: Any, url: str) -> None:
-    page.goto(url)
-    page.get_by_role("tab", name="Demonstrations").click()
-    page.get_by_role("button", name="Upload positive demo (.npz)").wait_for(timeout=60_000)
-
-
-def test_upload_list_rank_and_reload(server: ServerProcess, tmp_path: Path) -> None:
+def test_upload_list_rank_and_reload(server: ServerProcess, browser: Any, tmp_path: Path) -> None:
     register_env(server.client("admin"), ENV)
     labeller = server.client("labeller")
     good = tmp_path / "good.npz"
@@ -58,13 +52,8 @@ def test_upload_list_rank_and_reload(server: ServerProcess, tmp_path: Path) -> N
     foreign = bobs.upload_demonstration(ENV, "negative", record_episode(ENV, 20, seed=5)).id
     garbage = tmp_path / "garbage.npz"
     garbage.write_bytes(b"this is not an npz archive at all" * 10)
-    with (
-        chromium() as browser,
-        running_ui(
-            server.url, tmp_path / "cache", token=server.tokens["labeller"], log=tmp_path / "ui.log"
-        ) as ui,
-    ):
-        page = browser.new_page(viewport={"width": 1400, "height": 900})
+    with ui_for(server, tmp_path) as ui:
+        page = browser.new_page(viewport=SCREEN)
         open_demos(page, ui.url)
         note = page.get_by_text("Note", exact=True).locator("xpath=following::input[1]")
         note.fill("a long good walk")
@@ -121,17 +110,12 @@ def test_upload_list_rank_and_reload(server: ServerProcess, tmp_path: Path) -> N
 
 
 def test_a_demonstration_recorded_with_the_arrow_keys_reaches_the_server(
-    server: ServerProcess, tmp_path: Path
+    server: ServerProcess, browser: Any, tmp_path: Path
 ) -> None:
     register_env(server.client("admin"), ENV)
     labeller = server.client("labeller")
-    with (
-        chromium() as browser,
-        running_ui(
-            server.url, tmp_path / "cache", token=server.tokens["labeller"], log=tmp_path / "ui.log"
-        ) as ui,
-    ):
-        page = browser.new_page(viewport={"width": 1400, "height": 900})
+    with ui_for(server, tmp_path) as ui:
+        page = browser.new_page(viewport=SCREEN)
         open_demos(page, ui.url)
         page.get_by_text("move up").wait_for(timeout=30_000)  # the key map is shown
         page.get_by_role("button", name="Start recording").click()
@@ -180,17 +164,12 @@ def replay(env_id: str, actions: list[int]) -> tuple[list[int], list[float]]:
 
 
 def test_a_demonstration_played_in_real_time_is_stored_as_played(
-    server: ServerProcess, tmp_path: Path
+    server: ServerProcess, browser: Any, tmp_path: Path
 ) -> None:
     register_env(server.client("admin"), ENV)
     labeller = server.client("labeller")
-    with (
-        chromium() as browser,
-        running_ui(
-            server.url, tmp_path / "cache", token=server.tokens["labeller"], log=tmp_path / "ui.log"
-        ) as ui,
-    ):
-        page = browser.new_page(viewport={"width": 1400, "height": 900})
+    with ui_for(server, tmp_path) as ui:
+        page = browser.new_page(viewport=SCREEN)
         open_demos(page, ui.url)
         page.get_by_label("Play mode", exact=True).click()
         page.get_by_role("option", name="in real time", exact=True).click()

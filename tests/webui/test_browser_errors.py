@@ -3,17 +3,18 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import pytest
 
 from tests.support.server_process import ROLES, ServerProcess, temporary_database
 from tests.webui.support import (
-    chromium,
     make_queries,
     register_env,
     running_ui,
     screenshot,
     token_field,
+    ui_for,
 )
 
 pytestmark = pytest.mark.browser
@@ -26,14 +27,13 @@ def assert_no_stack_trace(page: object) -> None:
     assert "Traceback" not in text and 'File "' not in text
 
 
-def test_server_down_then_up_bad_token_then_good_nothing_then_something(tmp_path: Path) -> None:
+def test_server_down_then_up_bad_token_then_good_nothing_then_something(
+    browser: Any, tmp_path: Path
+) -> None:
     with temporary_database(tmp_path) as url:
         server = ServerProcess(url, log_path=tmp_path / "server.log")
         server.tokens = {role: server.token(role, f"test-{role}") for role in ROLES}
-        with (
-            chromium() as browser,
-            running_ui(server.url, tmp_path / "cache", token=server.tokens["labeller"]) as ui,
-        ):
+        with ui_for(server, tmp_path) as ui:
             page = browser.new_page(viewport={"width": 1400, "height": 1000})
             page.goto(ui.url)
             page.get_by_text("Cannot reach the feedback server").wait_for(timeout=60_000)

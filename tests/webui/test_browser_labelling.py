@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import itertools
 import time
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -12,13 +11,7 @@ import pytest
 
 from server.schemas import Choice
 from tests.support.server_process import ServerProcess
-from tests.webui.support import (
-    chromium,
-    make_queries,
-    register_env,
-    running_ui,
-    screenshot,
-)
+from tests.webui.support import make_queries, query_on_screen, register_env, screenshot, ui_for
 from webui.undo import REPEAT_SECONDS
 
 pytestmark = pytest.mark.browser
@@ -30,16 +23,6 @@ BUTTONS: dict[Choice, str] = {
     "skip": "Can't tell [4]",
 }
 KEYS: dict[Choice, str] = {"a": "1", "b": "2", "equal": "3", "skip": "4"}
-
-
-@pytest.fixture
-def browser() -> Iterator[Any]:
-    with chromium() as instance:
-        yield instance
-
-
-def query_on_screen(page: Any) -> int:
-    return int(page.locator("[data-query]").get_attribute("data-query"))
 
 
 def wait_for_answered(page: Any, count: int) -> None:
@@ -84,7 +67,7 @@ def test_labeller_answers_ten_by_click_and_ten_by_key(
     query_ids = make_queries(trainer, ENV, 22)
     token = server.token("labeller", "alice")
     choices = list(itertools.islice(itertools.cycle(BUTTONS), 20))
-    with running_ui(server.url, tmp_path / "cache", token=token, log=tmp_path / "ui.log") as ui:
+    with ui_for(server, tmp_path, token=token) as ui:
         page = browser.new_page(viewport={"width": 1400, "height": 1000})
         page.goto(ui.url)
         page.get_by_role("button", name=BUTTONS["a"]).wait_for(timeout=60_000)

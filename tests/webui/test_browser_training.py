@@ -3,26 +3,24 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import pytest
 
 from tests.support.server_process import ServerProcess
-from tests.webui.support import chromium, register_env, running_ui, screenshot
+from tests.webui.support import SCREEN, register_env, screenshot, ui_for
 
 pytestmark = pytest.mark.browser
 ENV = "leopard/CliffWalking-v0"
 
 
 def test_training_view_shows_status_and_plots_after_an_iteration(
-    server: ServerProcess, tmp_path: Path
+    server: ServerProcess, browser: Any, tmp_path: Path
 ) -> None:
     register_env(server.client("admin"), ENV)
     trainer = server.client("trainer")
-    with (
-        chromium() as browser,
-        running_ui(server.url, tmp_path / "cache", token=server.tokens["labeller"]) as ui,
-    ):
-        page = browser.new_page(viewport={"width": 1400, "height": 900})
+    with ui_for(server, tmp_path) as ui:
+        page = browser.new_page(viewport=SCREEN)
         page.goto(ui.url)
         page.get_by_role("tab", name="Training").click()
         page.get_by_text("Waiting for the trainer to report a run").wait_for(timeout=60_000)

@@ -6,7 +6,6 @@ A real server, a real `leopard ui` process and Debian chromium; every check read
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -15,13 +14,15 @@ import pytest
 from server.client import LeopardClient
 from tests.support.server_process import ServerProcess
 from tests.webui.support import (
-    chromium,
+    SCREEN,
     make_queries,
+    query_on_screen,
     record_episode,
     register_env,
-    running_ui,
     screenshot,
     token_field,
+    ui_for,
+    wait_text,
 )
 from webui.undo import REPEAT_SECONDS
 
@@ -29,22 +30,6 @@ pytestmark = pytest.mark.browser
 ENV = "leopard/CliffWalking-v0"
 TASK = "Walk from S to the goal G along the shortest path that never steps onto the cliff."
 LEFT = "Left is better [1]"
-
-
-@pytest.fixture
-def browser() -> Iterator[Any]:
-    with chromium() as instance:
-        yield instance
-
-
-def query_on_screen(page: Any) -> int:
-    return int(page.locator("[data-query]").get_attribute("data-query"))
-
-
-def wait_text(page: Any, text: str) -> Any:
-    locator = page.get_by_text(text).first
-    locator.wait_for(timeout=30_000)
-    return locator
 
 
 def next_pair(page: Any, previous: int) -> int:
@@ -79,8 +64,8 @@ def test_double_answers_undo_history_and_progress(
     )
     token = server.token("labeller", "alice")
     alice = server.client(token)
-    with running_ui(server.url, tmp_path / "cache", token=token, log=tmp_path / "ui.log") as ui:
-        page = browser.new_page(viewport={"width": 1400, "height": 900})
+    with ui_for(server, tmp_path, token=token) as ui:
+        page = browser.new_page(viewport=SCREEN)
         page.goto(ui.url)
         page.get_by_role("button", name=LEFT).wait_for(timeout=60_000)
         wait_text(page, TASK)
@@ -160,8 +145,8 @@ def test_mujoco_clips_fill_most_of_the_page(
     register_env(server.client("admin"), cheetah)
     make_queries(server.client("trainer"), cheetah, 2)
     token = server.token("labeller", "carol")
-    with running_ui(server.url, tmp_path / "cache", token=token, log=tmp_path / "ui.log") as ui:
-        page = browser.new_page(viewport={"width": 1400, "height": 900})
+    with ui_for(server, tmp_path, token=token) as ui:
+        page = browser.new_page(viewport=SCREEN)
         page.goto(ui.url)
         page.get_by_role("button", name=LEFT).wait_for(timeout=90_000)
         # The frames replace the image's source many times a second: measure it in one go.
@@ -187,10 +172,9 @@ def test_second_tab_choice_of_task_and_sign_out(
     for k in range(2):
         trainer.create_query("cliff-b", (other.id, 0, 16), (other.id, 16 * (k + 1), 16))
     token = server.token("labeller", "dora")
-    with running_ui(server.url, tmp_path / "cache", token=token, log=tmp_path / "ui.log") as ui:
-        size = {"width": 1400, "height": 900}
+    with ui_for(server, tmp_path, token=token) as ui:
         # Two tabs of one browser share its storage; two contexts are two browsers.
-        first = browser.new_context(viewport=size).new_page()
+        first = browser.new_context(viewport=SCREEN).new_page()
         second = first.context.new_page()
         for page in (first, second):
             page.goto(ui.url)

@@ -65,7 +65,12 @@ def test_the_clock_ticks_until_its_tick_says_stop() -> None:
 
 def test_a_stopped_clock_ticks_no_more_and_a_bad_rate_is_refused() -> None:
     ticks = threading.Semaphore(0)
-    clock = PlayClock(lambda: ticks.release() or True, rate=200, name="test-clock")
+
+    def tick() -> bool:
+        ticks.release()
+        return True
+
+    clock = PlayClock(tick, rate=200, name="test-clock")
     clock.start()
     assert ticks.acquire(timeout=30)
     clock.stop()
