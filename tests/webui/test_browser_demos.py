@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import re
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +33,16 @@ def upload_through_page(page: Any, button: str, path: Path) -> None:
 def choose_tier(page: Any, demo_id: int, tier: str) -> None:
     page.get_by_label(f"Tier of #{demo_id}", exact=True).click()
     page.get_by_role("option", name=tier, exact=True).click()
+
+
+@contextmanager
+def recorder_page(server: ServerProcess, browser: Any, tmp_path: Path) -> Iterator[Any]:
+    """The demonstrations tab of a UI of ``server`` (CliffWalking registered), in a new page."""
+    register_env(server.client("admin"), ENV)
+    with ui_for(server, tmp_path) as ui:
+        page = browser.new_page(viewport=SCREEN)
+        open_demos(page, ui.url)
+        yield page
 
 
 def test_upload_list_rank_and_reload(server: ServerProcess, browser: Any, tmp_path: Path) -> None:
@@ -112,11 +124,8 @@ def test_upload_list_rank_and_reload(server: ServerProcess, browser: Any, tmp_pa
 def test_a_demonstration_recorded_with_the_arrow_keys_reaches_the_server(
     server: ServerProcess, browser: Any, tmp_path: Path
 ) -> None:
-    register_env(server.client("admin"), ENV)
     labeller = server.client("labeller")
-    with ui_for(server, tmp_path) as ui:
-        page = browser.new_page(viewport=SCREEN)
-        open_demos(page, ui.url)
+    with recorder_page(server, browser, tmp_path) as page:
         page.get_by_text("move up").wait_for(timeout=30_000)  # the key map is shown
         page.get_by_role("button", name="Start recording").click()
         page.get_by_text("Recording: 0 steps").wait_for(timeout=30_000)
@@ -166,11 +175,8 @@ def replay(env_id: str, actions: list[int]) -> tuple[list[int], list[float]]:
 def test_a_demonstration_played_in_real_time_is_stored_as_played(
     server: ServerProcess, browser: Any, tmp_path: Path
 ) -> None:
-    register_env(server.client("admin"), ENV)
     labeller = server.client("labeller")
-    with ui_for(server, tmp_path) as ui:
-        page = browser.new_page(viewport=SCREEN)
-        open_demos(page, ui.url)
+    with recorder_page(server, browser, tmp_path) as page:
         page.get_by_label("Play mode", exact=True).click()
         page.get_by_role("option", name="in real time", exact=True).click()
         # The key map says what happens with no arrow pressed: CliffWalking has no "do nothing".
