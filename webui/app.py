@@ -16,7 +16,7 @@ from typing import Protocol
 import viser
 
 from webui.demos_view import DemonstrationsView
-from webui.labelling import LabellingView
+from webui.labelling import CLIP_FILLS_WIDTH, LabellingView
 from webui.pair_feed import PairFeed
 from webui.render_ahead import ClipRenderer, RenderFunction
 from webui.render_cache import FrameCache
@@ -33,6 +33,7 @@ PAGE_STYLE = (
     ".mantine-Notification-root:has(.tabler-icon-check) {display:none}"
     ".mantine-Notification-root[style*='orange'] {display:none}"
     "button:has(.tabler-icon-adjustments) {display:none}"
+    f"{CLIP_FILLS_WIDTH}"
     "</style>"
 )
 PANEL_WIDTH = 1360  # pixels: the clips are the point of the page, so they take its width

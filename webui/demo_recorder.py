@@ -135,6 +135,7 @@ class RecorderPanel:
         self._clock: PlayClock | None = None
         self._action: int | None = None
         self._paused = False
+        self._env_name: str | None = None  # the env of the recording
         self._build(client.gui)
         self._bind(client.gui)
 
@@ -215,7 +216,12 @@ class RecorderPanel:
         return min(max(float(self.gui_rate.value), 1.0), MAX_RATE_CHOICE)
 
     def describe_env(self, env: EnvPublic | None) -> None:
-        """Show the key map for the chosen env (or why it cannot be played here)."""
+        """Show the key map for the chosen env (or why it cannot be played here); a recording
+        of another env is discarded."""
+        if self.recording is not None:
+            if env is not None and env.name == self._env_name:
+                return  # the same env (the list of envs changed): play on
+            self.discard("*Recording discarded: another environment was chosen.*")
         self.keys = None
         if env is not None:
             try:
@@ -257,6 +263,7 @@ class RecorderPanel:
             self._stop_play()
             seed = int(self._seed.integers(2**31 - 1))
             recording = self.recording = Recording(env_of(env), seed=seed)
+            self._env_name = env.name
             self._action, self._paused = keys.idle, False
             if self.real_time:
                 tick = functools.partial(self._tick, recording)

@@ -51,7 +51,9 @@ PLAY_KEY: HotkeyKey = "P"
 UNDO_KEY: HotkeyKey = "U"
 PROGRESS_SECONDS = 2.0
 SIDES = ("Left", "Right")
-# The clip image is the component right after the heading; scaled up, it fills the panel.
+# The clip image is the component right after the heading; scaled up, it fills the panel. In the
+# page's style sheet once (`webui.app`), not in each heading: a new <style> with every pair
+# made the browser restyle the whole page on the answer's path.
 CLIP_FILLS_WIDTH = "div:has(> [data-query]) + div img {width:100% !important}"
 
 
@@ -395,7 +397,6 @@ def _heading(pair: PreparedPair) -> str:
     gap = f"width:{100 * GAP_PIXELS / total:.3f}%"
     task = f"{pair.env}" + (f" · run {pair.run}" if pair.run else "")
     return (
-        f"<style>{CLIP_FILLS_WIDTH}</style>"
         f'<div data-query="{pair.query_id}" style="padding:0 0.5em">'
         f'<div style="font-size:0.85em;color:#666">Pair #{pair.query_id} · {task}</div>'
         '<div style="display:flex;font-weight:700;font-size:1.1em">'
