@@ -25,9 +25,6 @@ from webui.render_cache import ClipKey
 from webui.session import Session
 
 POLL_SECONDS = 2.0
-# After a lease, the next pair's first frames and the page's updates go out before the look-ahead
-# starts decoding and composing clips (CPU the browser and the websocket need at that moment).
-SETTLE_SECONDS = 0.3
 
 
 @dataclass(frozen=True)
@@ -147,7 +144,7 @@ class PairFeed:
         while not self._stop.is_set():
             self._wake.wait(POLL_SECONDS)
             self._wake.clear()
-            if self._stop.wait(SETTLE_SECONDS):
+            if self._stop.is_set():
                 return
             self._look_ahead()
             self.session.notify()
