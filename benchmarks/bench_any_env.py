@@ -71,7 +71,9 @@ def true_reward_arm(env: EnvRef, config: LoopConfig) -> float:
     probe = env.make()
     n_envs = agent_settings(env.id, probe.action_space).n_envs
     probe.close()
-    recorder = RecordTrajectories(seeded_vec_env(env, n_envs, config.seed))
+    recorder = RecordTrajectories(
+        seeded_vec_env(env, n_envs, config.seed, early_end=config.early_end)
+    )
     agent = make_agent(env.id, recorder, seed=config.seed)
     steps = config.steps_per_iteration
     collect_trajectories(recorder, None, steps, rng=np.random.default_rng([config.seed, 0]))

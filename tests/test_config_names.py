@@ -36,6 +36,7 @@ SAMPLES: dict[str, Any] = {
     "query_selection": "entropy",
     "candidate_factor": 3,
     "n_envs": 2,
+    "early_end": "absorb",
     "device": "cpu:0",
     "wait_mode": "schedule",
     "wait_min_answers": 4,

@@ -10,6 +10,8 @@ import gymnasium as gym
 import torch
 from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.vec_env import VecEnv
 
 from trainer.zoo import Algorithm, default_algorithm, zoo_entry
@@ -81,6 +83,13 @@ def make_agent(env_id: str, venv: VecEnv, *, seed: int, **overrides: Any) -> Bas
     if policy == "MlpPolicy" and _large_image(venv.observation_space):
         policy = "CnnPolicy"
     return _ALGORITHMS[settings.algorithm](policy, venv, seed=seed, **kwargs)
+
+
+def agent_discount(agent: BaseAlgorithm) -> float:
+    """The discount factor ``agent`` learns with (SB3 keeps it on PPO and SAC alike)."""
+    if not isinstance(agent, OnPolicyAlgorithm | OffPolicyAlgorithm):
+        raise TypeError(f"{type(agent).__name__} has no discount factor")
+    return float(agent.gamma)
 
 
 # SB3's CnnPolicy (NatureCNN) needs images of at least 36x36 pixels; smaller ones stay with the

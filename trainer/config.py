@@ -21,6 +21,8 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 TransitionInput = Literal["obs", "act", "next_obs"]
 QueryStrategy = Literal["newest", "uniform", "disagreement", "entropy"]
+EarlyEnd = Literal["tail_reward", "absorb"]
+EARLY_ENDS: tuple[EarlyEnd, ...] = ("tail_reward", "absorb")
 TRANSITION_INPUTS: tuple[TransitionInput, ...] = ("obs", "act", "next_obs")
 
 PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
@@ -133,6 +135,12 @@ class LoopConfig(StrictConfig):
         candidate_factor: "disagreement" and "entropy" score this many times
             ``queries_per_iteration`` uniformly drawn candidate pairs and ask the best.
         n_envs: parallel environments; None takes the zoo's setting (1 when it has none).
+        early_end: how the agent meets an early end of an env beyond the paper's five (whose
+            episodes last a fixed horizon, the end absorbing; `trainer.envs.generic`; the
+            paper's envs ignore it): "tail_reward" ends the agent's episode at the real
+            termination and pays there the learnt reward of the absorbed steps left to the
+            horizon, discounted (`trainer.reward_wrapper`), while the recorded trajectory is
+            padded to the horizon; "absorb" has the agent step through the absorbing state.
         device: torch device of the reward model and the agent ("cpu", "cuda", "auto").
         agent: keyword arguments for the SB3 constructor, over the zoo's.
         reward_model, reward_training: the reward model and its training.
@@ -147,6 +155,7 @@ class LoopConfig(StrictConfig):
     query_selection: QueryStrategy = "newest"
     candidate_factor: PositiveInt = 8
     n_envs: PositiveInt | None = None
+    early_end: EarlyEnd = "tail_reward"
     device: str = "cpu"
     agent: dict[str, Any] = Field(default_factory=dict)
     reward_model: RewardNetConfig = RewardNetConfig()

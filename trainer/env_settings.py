@@ -13,6 +13,8 @@ Inference for an env beyond the paper's:
   else SB3's defaults;
 - rollout steps: the zoo's ``n_timesteps`` for the env, else `DEFAULT_ROLLOUT_STEPS`;
   iterations: the paper's 8.
+- early end: "tail_reward" (`trainer.config.LoopConfig.early_end`): an episode that ends
+  before the horizon ends there for the agent, which is paid the absorbed tail's learnt reward.
 """
 
 from __future__ import annotations
@@ -100,6 +102,7 @@ def env_settings(env: EnvRef) -> EnvSettings:
             "rollout_steps": "RL Zoo n_timesteps" if steps else "default",
             "fragment_length": "inferred: 32 or the horizon",
             "horizon": "--horizon" if _given_horizon(env) else "max_episode_steps",
+            "early_end": "default for envs beyond the paper's",
         }
     notes = tuple(f"RL Zoo's {key!r} for {entry.source} is not applied" for key in entry.ignored)
     return EnvSettings(
@@ -112,6 +115,18 @@ def env_settings(env: EnvRef) -> EnvSettings:
         agent_source=agent_source,
         notes=notes,
     )
+
+
+EARLY_END_MEANINGS = {
+    "tail_reward": "the agent's episode ends at the real termination and is paid there the "
+    "learnt reward of the absorbed steps left, discounted; the trajectories stay horizon long",
+    "absorb": "the agent steps through the absorbing state until the horizon",
+}
+
+
+def early_end_line(early_end: str, origin: str) -> str:
+    """The start-up line for ``early_end`` (`trainer.config.LoopConfig`)."""
+    return f"  early_end {early_end} ({origin}): {EARLY_END_MEANINGS[early_end]}"
 
 
 def _given_horizon(env: EnvRef) -> bool:
@@ -144,6 +159,7 @@ def describe(settings: EnvSettings, config: Any, *, given: dict[str, str]) -> li
         "absorbing state until the horizon"
         if env.is_generic
         else f"  horizon {settings.horizon} ({origin('horizon')})",
+        *([early_end_line(config.early_end, origin("early_end"))] if env.is_generic else []),
         f"  algorithm {settings.algorithm} (from the action space), agent hyperparameters: "
         f"{settings.agent_source}"
         + (f", overridden: {sorted(config.agent)}" if config.agent else ""),

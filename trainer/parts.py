@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 import torch
@@ -17,8 +18,8 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.utils import get_device
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-from trainer.agent import agent_class, agent_settings, make_agent
-from trainer.config import LoopConfig
+from trainer.agent import agent_class, agent_discount, agent_settings, make_agent
+from trainer.config import EarlyEnd, LoopConfig
 from trainer.envs.ref import EnvRef
 from trainer.reward_net import RewardNet
 from trainer.reward_wrapper import LearntRewardVecEnv
@@ -31,9 +32,16 @@ REPLAY_BUFFER_FILE = "replay_buffer.pkl"
 REWARD_MODEL_FILE = "reward_model.pt"
 
 
-def seeded_vec_env(env: EnvRef, n_envs: int, seed: int) -> DummyVecEnv:
-    """``n_envs`` copies of ``env`` in one process, seeded ``seed, seed + 1, ...``."""
-    venv = DummyVecEnv([env.make for _ in range(n_envs)])
+def seeded_vec_env(
+    env: EnvRef, n_envs: int, seed: int, *, early_end: EarlyEnd = "absorb"
+) -> DummyVecEnv:
+    """``n_envs`` copies of ``env`` in one process, seeded ``seed, seed + 1, ...``; an env
+    beyond the paper's ends its episodes early for the agent under ``early_end``
+    "tail_reward" (`LoopConfig`), and the paper's envs are made as they are."""
+    make = env.make
+    if env.is_generic and early_end == "tail_reward":
+        make = partial(env.make, terminate_early=True)
+    venv = DummyVecEnv([make for _ in range(n_envs)])
     venv.seed(seed)
     return venv
 
@@ -68,7 +76,8 @@ class LoopParts:
 def _environments(env: EnvRef, config: LoopConfig) -> tuple[RecordTrajectories, RewardNet]:
     probe = env.make()
     n_envs = config.n_envs or agent_settings(env.id, probe.action_space).n_envs
-    recorder = RecordTrajectories(seeded_vec_env(env, n_envs, config.seed))
+    venv = seeded_vec_env(env, n_envs, config.seed, early_end=config.early_end)
+    recorder = RecordTrajectories(venv)
     # Seed the initial weights without touching torch's global generator.
     with torch.random.fork_rng():
         torch.manual_seed(config.seed)
@@ -91,6 +100,7 @@ def build_loop_parts(env: EnvRef, config: LoopConfig) -> LoopParts:
     recorder, reward_model = _environments(env, config)
     venv = LearntRewardVecEnv(recorder, reward_model)
     agent = make_agent(env.id, venv, seed=config.seed, device=config.device, **config.agent)
+    venv.discount = agent_discount(agent)
     return LoopParts(recorder, venv, reward_model, agent)
 
 
@@ -104,4 +114,5 @@ def load_loop_parts(env: EnvRef, config: LoopConfig, directory: Path) -> LoopPar
     agent = algorithm.load(directory / AGENT_FILE, env=venv, device=config.device)
     if isinstance(agent, OffPolicyAlgorithm):
         agent.load_replay_buffer(directory / REPLAY_BUFFER_FILE)
+    venv.discount = agent_discount(agent)
     return LoopParts(recorder, venv, reward_model, agent)

@@ -4,6 +4,14 @@ The reward model sees each vector step's transitions ``(s, a, s')`` in ONE batch
 for an environment whose episode just ended, ``s'`` is ``info["terminal_observation"]`` (the
 observation returned is already the next episode's first). The environment's own reward stays
 in ``info["true_reward"]`` for evaluation and logging.
+
+An episode that ended before its fixed horizon without stepping through the absorbing state
+(``info["absorbed_steps"]`` k, `trainer.envs.generic.FixedHorizon` with ``terminate_early``) is
+paid, on its terminal step, what those k steps would have earned: with ``r_abs`` the learnt
+reward of staying in the final state under ``info["absorbing_action"]``, the terminal reward
+gains ``sum_{i=1..k} discount^i * r_abs``. That is their worth, discounted as the agent
+discounts, had the agent walked through them, so the agent's objective is the fixed-horizon one
+while none of its rollout steps is spent absorbed.
 """
 
 from __future__ import annotations
@@ -24,11 +32,16 @@ class LearntRewardVecEnv(VecEnvWrapper):
     Args:
         venv: the environment to wrap.
         reward_model: the learnt reward; it can be swapped with `set_reward_model`.
+        discount: the agent's discount factor, for the absorbed tails of episodes that end
+            early (module docstring); None: set it (`discount` attribute) before such an end.
     """
 
-    def __init__(self, venv: VecEnv, reward_model: RewardNet) -> None:
+    def __init__(
+        self, venv: VecEnv, reward_model: RewardNet, *, discount: float | None = None
+    ) -> None:
         super().__init__(venv)
         self.reward_model = reward_model
+        self.discount = discount
         self._last_obs: Any = None
         self._actions: np.ndarray | None = None
 
@@ -57,7 +70,32 @@ class LearntRewardVecEnv(VecEnvWrapper):
                 torch.as_tensor(self._actions),
                 torch.as_tensor(reached),
             )
+            tails = self._absorbed_tails(reached, infos)
         for info, true_reward in zip(infos, true_rewards, strict=True):
             info["true_reward"] = float(true_reward)
         self._last_obs = observations
-        return observations, rewards.cpu().numpy().astype(np.float32), dones, infos
+        return observations, (rewards.cpu().numpy() + tails).astype(np.float32), dones, infos
+
+    def _absorbed_tails(self, reached: np.ndarray, infos: list[dict[str, Any]]) -> np.ndarray:
+        """Per env, the discounted learnt reward of the absorbed steps its episode skipped."""
+        tails = np.zeros(len(infos))
+        ended = [i for i, info in enumerate(infos) if info.get("absorbed_steps")]
+        if not ended:
+            return tails
+        if self.discount is None:
+            raise RuntimeError("an episode skipped its absorbed tail; set the agent's discount")
+        final = torch.as_tensor(reached[ended])
+        actions = torch.as_tensor(np.stack([infos[i]["absorbing_action"] for i in ended]))
+        absorbed_reward = self.reward_model(final, actions, final).cpu().numpy()
+        steps = np.array([infos[i]["absorbed_steps"] for i in ended])
+        tails[ended] = absorbed_reward * tail_weight(steps, self.discount)
+        return tails
+
+
+def tail_weight(steps: np.ndarray, discount: float) -> np.ndarray:
+    """``sum_{i=1..k} discount^i`` for each k in ``steps``: the discounted worth, seen from the
+    terminal step, of a reward of 1 on each of the k absorbed steps that follow it."""
+    steps = np.asarray(steps, dtype=np.float64)
+    if discount == 1.0:
+        return steps
+    return discount * (1 - discount**steps) / (1 - discount)

@@ -6,7 +6,10 @@ learns, and `collect_trajectories` runs a policy (or random actions) for a numbe
 
 The ground-truth reward is ``info["true_reward"]`` when a learnt-reward wrapper sits outside
 the recorder, and the env's reward otherwise. Render arrays come from the leopard env contract:
-``info["render_state"]`` per state and ``info["render_constants"]`` on reset.
+``info["render_state"]`` per state and ``info["render_constants"]`` on reset. An episode that
+ended early without its absorbed tail (``info["absorbed_steps"]``, `trainer.envs.generic`) is
+recorded as the fixed-horizon env would have run it: padded to the horizon in the absorbing
+state.
 """
 
 from __future__ import annotations
@@ -44,6 +47,16 @@ class _Episode:
         self.observations.append(np.asarray(observation))
         for name, value in info.get("render_state", {}).items():
             self.render_steps.setdefault(name, []).append(np.asarray(value))
+
+    def pad_absorbed(self, steps: int, action: Any) -> None:
+        """Append ``steps`` steps in the absorbing state: the final observation and render
+        state repeat, the true reward is 0, the action is ``action``."""
+        for _ in range(steps):
+            self.actions.append(np.asarray(action))
+            self.rewards.append(0.0)
+            self.observations.append(self.observations[-1])
+            for rows in self.render_steps.values():
+                rows.append(rows[-1])
 
     def to_trajectory(self) -> Trajectory:
         render = {name: np.stack(rows) for name, rows in self.render_steps.items()}
@@ -89,6 +102,8 @@ class EpisodeRecorder:
                 raise RuntimeError("EpisodeRecorder.on_reset must be called before on_step")
             reached = infos[i]["terminal_observation"] if dones[i] else observations[i]
             episode.add(actions[i], rewards[i], reached, infos[i])
+            if dones[i] and infos[i].get("absorbed_steps"):
+                episode.pad_absorbed(infos[i]["absorbed_steps"], infos[i]["absorbing_action"])
             if dones[i]:
                 finished.append(episode.to_trajectory())
                 self._episodes[i] = _Episode(observations[i], reset_infos[i])

@@ -29,6 +29,11 @@ def test_cartpole_gets_ppo_the_zoo_and_its_max_episode_steps(module_server: Serv
     assert (
         "algorithm PPO (from the action space), agent hyperparameters: RL Zoo CartPole-v1" in lines
     )
+    assert (
+        "early_end tail_reward (default for envs beyond the paper's): the agent's episode ends "
+        "at the real termination and is paid there the learnt reward of the absorbed steps "
+        "left, discounted; the trajectories stay horizon long" in lines
+    )
     assert "fragment_length 32 (inferred: 32 or the horizon)" in lines
     assert "rollout_steps 100000 (RL Zoo n_timesteps)" in lines
     assert "iterations 8 (the paper's 8)" in lines
@@ -49,6 +54,12 @@ def test_flags_and_the_config_file_override_what_was_inferred(
     assert any(line.startswith("horizon 50 (config file)") for line in lines), lines
     assert "fragment_length 10 (config file)" in lines
     assert "rollout_steps 9000 (command line)" in lines
+    assert any(line.startswith("early_end tail_reward (default") for line in lines), lines
+    lines = settings_lines(module_server, "--env", "Pendulum-v1", "--early-end", "absorb")
+    assert (
+        "early_end absorb (command line): the agent steps through the absorbing state until "
+        "the horizon" in lines
+    )
     lines = settings_lines(module_server, "--env", "Pendulum-v1", "--horizon", "80")
     assert any(line.startswith("horizon 80 (command line)") for line in lines), lines
     assert "rollout_steps 20000 (RL Zoo n_timesteps)" in lines

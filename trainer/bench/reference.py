@@ -35,7 +35,9 @@ def run_true_reward_job(job: Job) -> dict[str, Any]:
     probe = env.make()
     n_envs = agent_settings(env.id, probe.action_space).n_envs
     probe.close()
-    recorder = RecordTrajectories(seeded_vec_env(env, n_envs, job.seed))
+    # The true reward of the absorbing state is 0: ending there costs the agent nothing.
+    venv = seeded_vec_env(env, n_envs, job.seed, early_end="tail_reward")
+    recorder = RecordTrajectories(venv)
     agent = make_agent(env.id, recorder, seed=job.seed, device=job.device)
     rng = np.random.default_rng([job.seed, 0])
     steps = budget.steps_per_iteration

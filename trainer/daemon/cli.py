@@ -69,6 +69,7 @@ SETTING_FLAGS = (
     "query_selection",
     "candidate_factor",
     "n_envs",
+    "early_end",
     "device",
     "wait_mode",
     "wait_min_answers",
@@ -98,6 +99,13 @@ def add_setting_flags(parser: argparse.ArgumentParser) -> None:
         "--candidate-factor", type=int, help="candidates scored per query asked (scored selection)"
     )
     settings.add_argument("--n-envs", type=int, help="parallel environments")
+    settings.add_argument(
+        "--early-end",
+        choices=("tail_reward", "absorb"),
+        help="envs beyond the paper's that end before the horizon: end the agent's episode and "
+        "pay the absorbed tail's learnt reward there (tail_reward), or step through the "
+        "absorbing state (absorb)",
+    )
     settings.add_argument("--device", help="torch device of the reward model and agent")
     settings.add_argument("--wait-mode", choices=("answers", "schedule"), help="[wait] mode")
     settings.add_argument(

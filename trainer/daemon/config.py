@@ -12,6 +12,7 @@ are `trainer.config.LoopConfig`'s fields, plus ``[wait]`` and ``[retry]``; each 
     newest_fraction = 0.5         # probability a fragment comes from the newest rollouts
     device = "cpu"                # the reward model's and the agent's torch device
     horizon = 200                 # envs beyond the paper's: fixed episode length (--horizon)
+    early_end = "tail_reward"     # envs beyond the paper's: how the agent meets an early end
 
     [wait]                        # when to stop waiting for people
     mode = "answers"              # "answers": at least min_answers new answers; "schedule"

@@ -8,7 +8,12 @@
    equally long trajectories, and a learnt reward that is positive (or negative) everywhere
    would otherwise reward (or punish) merely surviving; so when the env terminates early, the
    episode carries on in an absorbing state: the final observation repeats, the true reward is
-   0, and actions change nothing (as the paper does for LunarLander, Appendix C);
+   0, and actions change nothing (as the paper does for LunarLander, Appendix C). With
+   ``terminate_early`` the episode instead ends at the real termination, and the step's info
+   says how many absorbing steps were left (``absorbed_steps``) and which action stands for
+   them (``absorbing_action``): the trainer pads the recorded trajectory to the horizon and pays
+   the agent the absorbed tail's learnt reward at once (`trainer.rollout`,
+   `trainer.reward_wrapper`), so no agent step is spent in the absorbing state;
 3. a recorder for the env's `RenderPath`, following the render contract of `trainer.envs`
    (``info["render_state"]`` per step, ``info["render_constants"]`` per episode):
 
@@ -47,13 +52,21 @@ class FixedHorizon(gym.Wrapper[Any, Any, Any, Any]):
     After the inner env terminates (or truncates before the horizon), each further step returns
     the final observation again with reward 0 and ``info["absorbed"] = True``, without stepping
     the inner env; the episode truncates at step ``horizon``.
+
+    With ``terminate_early``, that step terminates the episode instead, its info carrying
+    ``absorbed_steps`` (the absorbing steps left to the horizon, >= 1) and
+    ``absorbing_action`` (`absorbing_action` of the action space), for whoever stands in for
+    the absorbed tail.
     """
 
-    def __init__(self, env: gym.Env[Any, Any], horizon: int) -> None:
+    def __init__(
+        self, env: gym.Env[Any, Any], horizon: int, *, terminate_early: bool = False
+    ) -> None:
         super().__init__(env)
         if horizon < 1:
             raise ValueError(f"horizon must be >= 1, got {horizon}")
         self.horizon = horizon
+        self.terminate_early = terminate_early
         self._steps = 0
         self._final: Any = None
         self._final_render: dict[str, np.ndarray] = {}
@@ -71,7 +84,14 @@ class FixedHorizon(gym.Wrapper[Any, Any, Any, Any]):
             info = {"absorbed": True, "render_state": self._final_render}
             return self._final, 0.0, False, truncated, info
         observation, reward, terminated, inner_truncated, info = self.env.step(action)
-        if (terminated or inner_truncated) and not truncated:
+        ended_early = (terminated or inner_truncated) and not truncated
+        if ended_early and self.terminate_early:
+            tail = {
+                "absorbed_steps": self.horizon - self._steps,
+                "absorbing_action": absorbing_action(self.action_space),
+            }
+            return observation, reward, True, False, {**info, **tail}
+        if ended_early:
             self._final = observation
             state = info.get("render_state")
             self._final_render = dict(state) if isinstance(state, Mapping) else {}
@@ -81,6 +101,20 @@ class FixedHorizon(gym.Wrapper[Any, Any, Any, Any]):
     def absorbed(self) -> bool:
         """Whether the inner episode has ended and the absorbing state holds."""
         return self._final is not None
+
+
+def absorbing_action(space: gym.Space[Any]) -> np.ndarray:
+    """The action that stands for every step in the absorbing state when its steps are not
+    taken (`FixedHorizon` with ``terminate_early``): one fixed action, so the learnt reward
+    of the absorbed tail depends on the final state alone. Zero, or the nearest valid value:
+    a Box's zero clipped into its bounds, a Discrete's first action."""
+    if isinstance(space, spaces.Discrete):
+        return np.asarray(space.start, dtype=space.dtype)
+    if isinstance(space, spaces.Box):
+        return np.clip(np.zeros(space.shape), space.low, space.high).astype(space.dtype)
+    if isinstance(space, spaces.MultiDiscrete | spaces.MultiBinary):
+        return np.zeros(space.shape, dtype=space.dtype)
+    raise ValueError(f"no absorbing action for the action space {space}")
 
 
 class RecordMujocoState(gym.Wrapper[Any, Any, Any, Any]):
@@ -172,15 +206,18 @@ def needs_flattening(space: gym.Space[Any]) -> bool:
     return isinstance(space, spaces.Dict | spaces.Tuple)
 
 
-def make_fixed_horizon(env: EnvRef, **extra: Any) -> gym.Env[Any, Any]:
-    """The wrapped env of the module docstring; ``extra`` (e.g. ``render_mode``) is passed on."""
+def make_fixed_horizon(
+    env: EnvRef, *, terminate_early: bool = False, **extra: Any
+) -> gym.Env[Any, Any]:
+    """The wrapped env of the module docstring; ``terminate_early`` goes to `FixedHorizon`,
+    ``extra`` (e.g. ``render_mode``) to the env."""
     assert env.horizon is not None and env.render_path is not None
     if env.render_path == "frames":
         extra.setdefault("render_mode", "rgb_array")
     inner = gym.make(env.id, max_episode_steps=env.horizon, **{**env.kwargs, **extra})
     if needs_flattening(inner.observation_space):
         inner = gym.wrappers.FlattenObservation(inner)
-    wrapped: gym.Env[Any, Any] = FixedHorizon(inner, env.horizon)
+    wrapped: gym.Env[Any, Any] = FixedHorizon(inner, env.horizon, terminate_early=terminate_early)
     if env.render_path == "mujoco_state":
         wrapped = RecordMujocoState(wrapped)
     elif env.render_path == "replay":

@@ -1,0 +1,113 @@
+"""``early_end = "tail_reward"``: an env beyond the paper's that ends before its horizon ends
+there for the agent, is recorded exactly as the fixed-horizon env runs it, and pays at the end
+what the absorbed steps would have earned, so the agent's discounted return is the
+fixed-horizon one (real CartPole-v1, a constructed reward model)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from trainer.envs.resolve import resolve_env
+from trainer.parts import seeded_vec_env
+from trainer.reward_wrapper import LearntRewardVecEnv, tail_weight
+from trainer.rollout import RecordTrajectories
+from trainer.types import Trajectory
+
+PUSH_LEFT = 0  # CartPole's first action: also the absorbing action of a Discrete space
+
+
+class _AngleReward(torch.nn.Module):
+    """A reward that differs in every state and action: the pole's angle and velocity
+    reached, plus 0.5 for pushing right."""
+
+    def forward(self, obs, act, next_obs):
+        return 10.0 * next_obs[:, 2] + next_obs[:, 3] + 0.5 * act.double()
+
+
+def _first_episode(early_end: str, *, learnt: bool, discount: float = 0.9):
+    """The first episode of seed 3 pushing left: its recorded trajectory and, per agent step,
+    the reward the agent was paid (the learnt one when ``learnt``)."""
+    env = resolve_env("CartPole-v1")
+    recorder = RecordTrajectories(seeded_vec_env(env, 1, 3, early_end=early_end))  # type: ignore[arg-type]
+    venv = (
+        LearntRewardVecEnv(recorder, _AngleReward(), discount=discount)  # type: ignore[arg-type]
+        if learnt
+        else recorder
+    )
+    venv.reset()
+    paid: list[float] = []
+    completed: list[Trajectory] = []
+    while not completed:
+        _, rewards, _, _ = venv.step(np.array([PUSH_LEFT]))
+        paid.append(float(rewards[0]))
+        completed = recorder.pop_completed()
+    venv.close()
+    return completed[0], np.array(paid)
+
+
+def test_the_recorded_trajectory_is_the_fixed_horizon_one() -> None:
+    absorbed, absorbed_paid = _first_episode("absorb", learnt=False)
+    ended, ended_paid = _first_episode("tail_reward", learnt=False)
+    assert len(absorbed_paid) == 500  # the agent stepped through the absorbing state
+    assert 5 < len(ended_paid) < 50  # the agent's episode ended when the pole fell
+    assert ended.length == absorbed.length == 500
+    np.testing.assert_array_equal(ended.observations, absorbed.observations)
+    np.testing.assert_array_equal(ended.actions, absorbed.actions)
+    np.testing.assert_array_equal(ended.rewards, absorbed.rewards)
+    assert ended.render.keys() == absorbed.render.keys()
+    for name in absorbed.render:
+        np.testing.assert_array_equal(ended.render[name], absorbed.render[name])
+    # On the true reward, the absorbing state pays nothing: no tail is added.
+    np.testing.assert_array_equal(ended_paid, absorbed_paid[: len(ended_paid)])
+
+
+def test_the_agents_discounted_return_is_the_fixed_horizon_one() -> None:
+    discount = 0.9
+    _, absorbed_paid = _first_episode("absorb", learnt=True, discount=discount)
+    _, ended_paid = _first_episode("tail_reward", learnt=True, discount=discount)
+    steps = len(ended_paid)
+    # Up to the terminal step, the same rewards; the terminal step also carries the tail.
+    np.testing.assert_allclose(ended_paid[:-1], absorbed_paid[: steps - 1], rtol=1e-6)
+    tail = sum(discount**i * absorbed_paid[steps - 1 + i] for i in range(1, 500 - steps + 1))
+    np.testing.assert_allclose(ended_paid[-1], absorbed_paid[steps - 1] + tail, rtol=1e-5)
+    assert abs(tail) > 1.0  # the tail is worth something here, so the check above bites
+
+    def discounted(rewards: np.ndarray) -> float:
+        return float(np.sum(rewards * discount ** np.arange(len(rewards))))
+
+    np.testing.assert_allclose(discounted(ended_paid), discounted(absorbed_paid), rtol=1e-5)
+
+
+def test_tail_weight_sums_the_discounts_of_the_absorbed_steps() -> None:
+    np.testing.assert_allclose(tail_weight(np.array([1, 3]), 0.5), [0.5, 0.5 + 0.25 + 0.125])
+    np.testing.assert_array_equal(tail_weight(np.array([4]), 1.0), [4.0])
+
+
+def test_a_tail_without_the_agents_discount_is_an_error() -> None:
+    env = resolve_env("CartPole-v1")
+    recorder = RecordTrajectories(seeded_vec_env(env, 1, 3, early_end="tail_reward"))
+    venv = LearntRewardVecEnv(recorder, _AngleReward())  # type: ignore[arg-type]
+    venv.reset()
+    with pytest.raises(RuntimeError, match="discount"):
+        for _ in range(500):
+            venv.step(np.array([PUSH_LEFT]))
+    venv.close()
+
+
+def test_an_env_that_never_ends_early_is_unchanged() -> None:
+    env = resolve_env("Pendulum-v1")
+    episodes = []
+    for early_end in ("absorb", "tail_reward"):
+        recorder = RecordTrajectories(seeded_vec_env(env, 1, 5, early_end=early_end))  # type: ignore[arg-type]
+        recorder.reset()
+        for _ in range(200):
+            recorder.step(np.array([[0.5]], dtype=np.float32))
+        (episode,) = recorder.pop_completed()
+        episodes.append(episode)
+        recorder.close()
+    first, second = episodes
+    assert first.length == second.length == 200
+    np.testing.assert_array_equal(first.observations, second.observations)
+    np.testing.assert_array_equal(first.rewards, second.rewards)
