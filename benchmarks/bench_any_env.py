@@ -16,7 +16,9 @@ Pendulum's returns are negative, the ratio normalised by the random policy of th
 Budget (small, documented; flags change it): 4 iterations; Pendulum-v1 20,000 rollout steps
 (RL Zoo's SAC budget), CartPole-v1 100,000 (RL Zoo's PPO budget), 32 queries per iteration,
 fragments of 32 steps; 4 seeds. Run: ``python benchmarks/bench_any_env.py [--seeds 4]
-[--envs Pendulum-v1,CartPole-v1] [--steps-scale 1.0]``.
+[--first-seed 0] [--envs Pendulum-v1,CartPole-v1] [--steps-scale 1.0]``. Seeds run one after
+another, each printed when done; on a loaded machine, processes of ``--seeds 1 --first-seed N``
+finish sooner.
 """
 
 from __future__ import annotations
@@ -111,6 +113,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--envs", default=",".join(BUDGETS))
     parser.add_argument("--seeds", type=int, default=4)
+    parser.add_argument(
+        "--first-seed", type=int, default=0, help="run seeds first-seed .. first-seed + seeds - 1"
+    )
     parser.add_argument("--iterations", type=int, default=4)
     parser.add_argument("--steps-scale", type=float, default=1.0, help="scale every budget")
     args = parser.parse_args()
@@ -120,10 +125,16 @@ def main() -> None:
         env = resolve_env(env_id)
         steps = int(BUDGETS[env_id] * args.steps_scale)
         started = time.monotonic()
-        arms = [
-            run_seed(env, seed, iterations=args.iterations, rollout_steps=steps)
-            for seed in range(args.seeds)
-        ]
+        seeds = range(args.first_seed, args.first_seed + args.seeds)
+        arms = []
+        for seed in seeds:
+            arms.append(run_seed(env, seed, iterations=args.iterations, rollout_steps=steps))
+            a = arms[-1]
+            print(
+                f"{env_id} seed {seed} ({time.monotonic() - started:.0f} s): random "
+                f"{a.random:.1f}, LEOPARD {a.leopard:.1f}, true {a.true_reward:.1f}",
+                flush=True,
+            )
         leopard = statistics.mean(a.leopard for a in arms)
         true = statistics.mean(a.true_reward for a in arms)
         normalised = statistics.mean(
@@ -135,7 +146,7 @@ def main() -> None:
             f"true reward {true:.1f}, ratio {leopard / true:.2f}, "
             f"normalised by random {normalised:.2f}"
         )
-        for seed, a in enumerate(arms):
+        for seed, a in zip(seeds, arms, strict=True):
             print(
                 f"  seed {seed}: random {a.random:.1f}, LEOPARD {a.leopard:.1f}, "
                 f"true {a.true_reward:.1f}"
