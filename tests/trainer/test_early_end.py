@@ -8,9 +8,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from gymnasium import spaces
 
+from trainer.envs.generic import absorbing_action
 from trainer.envs.resolve import resolve_env
 from trainer.parts import seeded_vec_env
+from trainer.reward_net import RewardNet
 from trainer.reward_wrapper import LearntRewardVecEnv, tail_weight
 from trainer.rollout import RecordTrajectories
 from trainer.types import Trajectory
@@ -111,3 +114,43 @@ def test_an_env_that_never_ends_early_is_unchanged() -> None:
     assert first.length == second.length == 200
     np.testing.assert_array_equal(first.observations, second.observations)
     np.testing.assert_array_equal(first.rewards, second.rewards)
+
+
+@pytest.mark.parametrize(
+    ("space", "expected"),
+    [
+        (spaces.Discrete(3), 0),
+        (spaces.Box(-1.0, 1.0, (2,), np.float32), [0.0, 0.0]),
+        (spaces.Box(np.array([0.5, -2.0]), np.array([1.0, -1.0]), dtype=np.float32), [0.5, -1.0]),
+        (spaces.MultiDiscrete([3, 2]), [0, 0]),
+        (spaces.MultiBinary(3), [0, 0, 0]),
+    ],
+)
+def test_the_absorbing_action_is_a_valid_action(space: spaces.Space, expected: object) -> None:
+    action = absorbing_action(space)
+    assert space.contains(action)
+    np.testing.assert_array_equal(action, expected)
+
+
+def test_a_box_action_env_pays_its_tail_through_the_real_reward_model() -> None:
+    env = resolve_env("LunarLanderContinuous-v3")
+    recorder = RecordTrajectories(seeded_vec_env(env, 2, 0, early_end="tail_reward"))
+    model = RewardNet(recorder.observation_space, recorder.action_space)
+    venv = LearntRewardVecEnv(recorder, model, discount=0.99)
+    venv.reset()
+    rng = np.random.default_rng(0)
+    completed: list[Trajectory] = []
+    steps = 0
+    while not completed:
+        _, rewards, dones, infos = venv.step(rng.uniform(-1, 1, (2, 2)).astype(np.float32))
+        assert np.all(np.isfinite(rewards))
+        steps += 1
+        completed = recorder.pop_completed()
+    venv.close()
+    assert steps < env.horizon  # random thrust crashes long before the horizon
+    (ended,) = [info for info, done in zip(infos, dones, strict=True) if done][:1]
+    assert ended["absorbed_steps"] == env.horizon - steps
+    trajectory = completed[0]
+    assert trajectory.length == env.horizon
+    np.testing.assert_array_equal(trajectory.actions[steps:], 0.0)
+    assert np.all(trajectory.observations[steps:] == trajectory.observations[steps])
