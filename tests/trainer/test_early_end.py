@@ -10,6 +10,7 @@ import pytest
 import torch
 from gymnasium import spaces
 
+from trainer.config import EARLY_ENDS
 from trainer.envs.generic import absorbing_action
 from trainer.envs.resolve import resolve_env
 from trainer.parts import seeded_vec_env
@@ -102,8 +103,8 @@ def test_a_tail_without_the_agents_discount_is_an_error() -> None:
 def test_an_env_that_never_ends_early_is_unchanged() -> None:
     env = resolve_env("Pendulum-v1")
     episodes = []
-    for early_end in ("absorb", "tail_reward"):
-        recorder = RecordTrajectories(seeded_vec_env(env, 1, 5, early_end=early_end))  # type: ignore[arg-type]
+    for early_end in EARLY_ENDS:
+        recorder = RecordTrajectories(seeded_vec_env(env, 1, 5, early_end=early_end))
         recorder.reset()
         for _ in range(200):
             recorder.step(np.array([[0.5]], dtype=np.float32))
@@ -134,6 +135,7 @@ def test_the_absorbing_action_is_a_valid_action(space: spaces.Space, expected: o
 
 def test_a_box_action_env_pays_its_tail_through_the_real_reward_model() -> None:
     env = resolve_env("LunarLanderContinuous-v3")
+    assert env.horizon is not None
     recorder = RecordTrajectories(seeded_vec_env(env, 2, 0, early_end="tail_reward"))
     model = RewardNet(recorder.observation_space, recorder.action_space)
     venv = LearntRewardVecEnv(recorder, model, discount=0.99)
