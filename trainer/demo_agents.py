@@ -66,7 +66,9 @@ def train_demonstrator(
     probe = env.make()
     n_envs = agent_settings(env.id, probe.action_space).n_envs
     probe.close()
-    recorder = RecordTrajectories(seeded_vec_env(env, n_envs, seed))
+    # The absorbing state's true reward is 0, so ending the agent's episode there (recorded
+    # padded to the horizon) leaves its objective as it was and wastes no training step.
+    recorder = RecordTrajectories(seeded_vec_env(env, n_envs, seed, early_end="tail_reward"))
     venv: VecEnv = recorder if sign > 0 else NegatedReward(recorder)
     # A copy: SB3 may keep and change what it is given, and the defaults table is shared.
     model = make_agent(env.id, venv, seed=seed, **copy.deepcopy(dict(agent or {})))
