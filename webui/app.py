@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import tempfile
 import threading
+from concurrent.futures import Future
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Protocol
@@ -17,11 +18,12 @@ import viser
 
 from webui.demos_view import DemonstrationsView
 from webui.labelling import CLIP_FILLS_WIDTH, LabellingView
-from webui.pair_feed import PairFeed
+from webui.pair_feed import ComposedPairs, PairFeed
 from webui.render_ahead import ClipRenderer, RenderFunction
 from webui.render_cache import FrameCache
-from webui.session import Session
+from webui.session import TOKEN_KEY, Session
 from webui.training_view import TrainingView
+from webui.viser_compat import EarlyStorageReads
 
 # A page for labellers, not viser's debugging panel. Hidden: viser's upload toast ("File
 # uploaded successfully." once the bytes arrived, whether or not the server then stored them;
@@ -79,9 +81,17 @@ class UIConfig:
 class BrowserState:
     """Everything one browser owns; built on connect, torn down on disconnect."""
 
-    def __init__(self, client: viser.ClientHandle, config: UIConfig, renderer: ClipRenderer):
+    def __init__(
+        self,
+        client: viser.ClientHandle,
+        config: UIConfig,
+        renderer: ClipRenderer,
+        composed: ComposedPairs,
+        early_token: Future[str | None] | None = None,
+    ):
         self.client = client
         self.renderer = renderer
+        self.composed = composed
         self.config = config
         self.views: list[LabellingView | DemonstrationsView | TrainingView] = []
         self.feed: PairFeed | None = None
@@ -91,6 +101,7 @@ class BrowserState:
             server_url=config.server_url,
             default_token=config.token,
             on_signed_in=self._build_tabs,
+            early_token=early_token,
         )
 
     def start(self) -> None:
@@ -120,9 +131,15 @@ class BrowserState:
         self.sign_out()
 
     def _build_tabs(self, session: Session) -> None:
+        """The page, the first pair first: the Label tab goes out and shows its pair before the
+        other tabs are built and before any view starts polling the server."""
         gui = self.client.gui
         self.feed = PairFeed(
-            session, self.renderer, ahead=self.config.ahead, clip_height=self.config.clip_height
+            session,
+            self.renderer,
+            ahead=self.config.ahead,
+            clip_height=self.config.clip_height,
+            composed=self.composed,
         )
         with self.client.atomic():
             style = gui.add_html(PAGE_STYLE, order=-91)
@@ -136,6 +153,9 @@ class BrowserState:
             tabs = gui.add_tab_group()
             with tabs.add_tab("Label", viser.Icon.THUMB_UP):
                 labelling = LabellingView(self.client, session, self.feed)
+        self._page = [style, sign_out, tabs]
+        labelling.refresh()
+        with self.client.atomic():
             with tabs.add_tab("Demonstrations", viser.Icon.VIDEO):
                 demos = DemonstrationsView(
                     self.client, session, self.renderer, clip_height=self.config.clip_height
@@ -143,7 +163,6 @@ class BrowserState:
             with tabs.add_tab("Training", viser.Icon.CHART_LINE):
                 training = TrainingView(self.client, session)
         self.views = [labelling, demos, training]
-        self._page = [style, sign_out, tabs]
         session.listeners.append(labelling.refresh)
         for view in self.views:
             view.start()
@@ -159,12 +178,16 @@ def build_server(config: UIConfig, *, render: RenderFunction | None = None) -> v
     server.gui.main_panel.dock_left()
     server.gui.main_panel.set_width(PANEL_WIDTH)
     renderer = ClipRenderer(FrameCache(config.cache_dir), render=render)
+    composed = ComposedPairs()
+    tokens = EarlyStorageReads(server, TOKEN_KEY)  # before any browser connects
     states: dict[int, BrowserState] = {}
     lock = threading.Lock()
 
     @server.on_client_connect
     def _(client: viser.ClientHandle) -> None:
-        state = BrowserState(client, config, renderer)
+        state = BrowserState(
+            client, config, renderer, composed, early_token=tokens.take(client.client_id)
+        )
         with lock:
             states[client.client_id] = state
         state.start()

@@ -7,11 +7,15 @@ ids: the server hands queries out by priority, then oldest first, so with equal 
 next lease is the next id) and renders and composes them into clips kept in memory, their
 fragments cached on disk. When a lease matches a prepared pair, it shows at once; otherwise it is
 prepared on the spot.
+
+Composed pairs are also kept process-wide (`ComposedPairs`): a reload, a second tab or another
+browser that leases a pair already composed shows it without decoding and composing again.
 """
 
 from __future__ import annotations
 
 import threading
+from collections import OrderedDict
 from concurrent.futures import Future
 from dataclasses import dataclass
 
@@ -25,6 +29,8 @@ from webui.render_cache import ClipKey
 from webui.session import Session
 
 POLL_SECONDS = 2.0
+PAIRS_KEPT = 64  # composed pairs kept in memory per process (a few MB of JPEG each at most)
+PairKey = tuple[str, FragmentRef, FragmentRef, int, int]  # env, fragments, height, quality
 
 
 @dataclass(frozen=True)
@@ -50,6 +56,33 @@ class PreparedPair:
     clip_width: int
 
 
+class ComposedPairs:
+    """The latest composed pairs' JPEG frames, shared by every browser of a UI process.
+
+    Args:
+        kept: how many pairs to keep (the least recently used go first).
+    """
+
+    def __init__(self, kept: int = PAIRS_KEPT) -> None:
+        self._kept = kept
+        self._frames: OrderedDict[PairKey, tuple[bytes, ...]] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def get(self, key: PairKey) -> tuple[bytes, ...] | None:
+        with self._lock:
+            frames = self._frames.get(key)
+            if frames is not None:
+                self._frames.move_to_end(key)
+            return frames
+
+    def put(self, key: PairKey, frames: tuple[bytes, ...]) -> None:
+        with self._lock:
+            self._frames[key] = frames
+            self._frames.move_to_end(key)
+            while len(self._frames) > self._kept:
+                self._frames.popitem(last=False)
+
+
 class PairFeed:
     """Leases queries for one labeller and keeps the likely next ones prepared.
 
@@ -59,6 +92,7 @@ class PairFeed:
         ahead: how many following queries to prepare (0: none, each pair renders when leased).
         clip_height: pixel height the clips are rendered at.
         quality: JPEG quality of the composed frames.
+        composed: composed pairs shared with the process's other browsers (default: own).
     """
 
     def __init__(
@@ -69,6 +103,7 @@ class PairFeed:
         ahead: int = 3,
         clip_height: int = 240,
         quality: int = 80,
+        composed: ComposedPairs | None = None,
     ) -> None:
         if ahead < 0:
             raise ValueError(f"ahead must be >= 0, got {ahead}")
@@ -77,6 +112,7 @@ class PairFeed:
         self.ahead = ahead
         self.clip_height = clip_height
         self.quality = quality
+        self.composed = composed if composed is not None else ComposedPairs()
         self.empty = False  # the server had nothing to lease at the last try
         self.task: tuple[str, str | None] | None = None  # (env, run) chosen; None: any
         self._prepared: dict[int, PreparedPair] = {}
@@ -218,14 +254,19 @@ class PairFeed:
         fragments: tuple[FragmentRef, FragmentRef],
     ) -> PreparedPair:
         env = self._env(api, env_name)
-        left, right = (self._clip(api, env, fragment) for fragment in fragments)
-        composed = side_by_side(decode_clip(left.result()), decode_clip(right.result()))
+        key: PairKey = (env_name, *fragments, self.clip_height, self.quality)
+        frames = self.composed.get(key)
+        if frames is None:
+            left, right = (self._clip(api, env, fragment) for fragment in fragments)
+            composed = side_by_side(decode_clip(left.result()), decode_clip(right.result()))
+            frames = tuple(encode_clip(composed, quality=self.quality))
+            self.composed.put(key, frames)
         return PreparedPair(
             query_id=query_id,
             env=env_name,
             run=run,
             fragments=fragments,
-            frames=tuple(encode_clip(composed, quality=self.quality)),
+            frames=frames,
             fps=playback_fps(env.gym_id),
             clip_width=clip_size(env.gym_id, height=self.clip_height)[0],
         )

@@ -10,6 +10,7 @@ from __future__ import annotations
 import ipaddress
 import threading
 from collections.abc import Callable
+from concurrent.futures import Future
 
 import viser
 
@@ -19,6 +20,7 @@ from webui.viser_compat import peer_of
 
 TOKEN_KEY = "leopard_token"
 RETRY_SECONDS = 2.0
+TOKEN_SECONDS = 5.0  # how long the browser may take to say which token it remembers
 SIGNED_OUT = (
     "**Signed out.** Enter a labeller token to sign in (as yourself or someone else); this "
     "browser no longer remembers the last one."
@@ -48,6 +50,8 @@ class Session:
         default_token: the token from the command line, used when the browser has none and
             runs on this machine (`is_local`); everyone else signs in with their own.
         on_signed_in: called (once) with the session when the first sign-in succeeds.
+        early_token: the remembered token, read when the browser's websocket opened
+            (`webui.viser_compat.EarlyStorageReads`); None asks the browser now.
     """
 
     def __init__(
@@ -57,6 +61,7 @@ class Session:
         server_url: str,
         default_token: str | None,
         on_signed_in: Callable[[Session], None],
+        early_token: Future[str | None] | None = None,
     ) -> None:
         self.client = client
         self.server_url = server_url
@@ -66,6 +71,7 @@ class Session:
         self.listeners: list[Callable[[], None]] = []
         self._default_token = default_token
         self._on_signed_in = on_signed_in
+        self._early_token = early_token
         self._closed = threading.Event()
         self._wake = threading.Event()
         self._sign_in_lock = threading.Lock()
@@ -128,7 +134,9 @@ class Session:
 
     def _remembered_token(self) -> str | None:
         try:
-            return self.client.local_storage.get_item(TOKEN_KEY, timeout=5.0)
+            if self._early_token is not None:
+                return self._early_token.result(timeout=TOKEN_SECONDS)
+            return self.client.local_storage.get_item(TOKEN_KEY, timeout=TOKEN_SECONDS)
         except (RuntimeError, TimeoutError):
             return None
 

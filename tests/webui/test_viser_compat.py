@@ -18,7 +18,7 @@ from PIL import Image
 from tests.support.server_process import free_port
 from tests.webui.support import chromium
 from webui import demos_view, labelling
-from webui.viser_compat import HotkeyKey, LiteralColor, show_jpeg
+from webui.viser_compat import EarlyStorageReads, HotkeyKey, LiteralColor, show_jpeg
 
 WEBUI = Path(labelling.__file__).parent
 ADAPTER = WEBUI / "viser_compat.py"
@@ -70,6 +70,7 @@ def test_only_the_adapter_uses_private_names_of_viser() -> None:
         "client._viser_server._websock_server",
         "client._viser_server._websock_server._live_connections",
         "image._data",
+        "server._websock_server",  # EarlyStorageReads: callbacks when a websocket opens
         "viser._messages",
     ]
     others = {p.name: _private_names(p) for p in sorted(WEBUI.glob("*.py")) if p != ADAPTER}
@@ -132,3 +133,36 @@ def test_jpeg_bytes_shown_through_the_adapter_reach_the_browser(
         page.wait_for_function(_IMAGE_SHOWN, arg=list(size), timeout=30_000)
         shown = page.evaluate(_CENTRE_PIXEL, list(size))
         assert np.abs(np.array(shown) - rgb).max() <= 12, shown
+
+
+@pytest.mark.browser
+def test_early_storage_reads_give_what_the_browser_remembers_before_it_counts_as_connected() -> (
+    None
+):
+    """The read started at the websocket's opening is answered by the browser: nothing on a
+    first visit, the stored value after a reload; viser's connect callback finds it waiting."""
+    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+    reads = EarlyStorageReads(server, "leopard_test_key")
+    seen: list[str | None] = []
+    connected = threading.Semaphore(0)
+
+    @server.on_client_connect
+    def _remember(client: viser.ClientHandle) -> None:
+        read = reads.take(client.client_id)
+        seen.append("no read" if read is None else read.result(timeout=30))
+        client.local_storage.set_item("leopard_test_key", f"visit {len(seen)}")
+        connected.release()
+
+    stored = "() => Object.keys(localStorage).some(k => k.includes('leopard_test_key'))"
+    try:
+        with chromium() as browser:
+            page = browser.new_page()
+            page.goto(f"http://127.0.0.1:{server.get_port()}")
+            assert connected.acquire(timeout=60)
+            page.wait_for_function(stored, timeout=30_000)
+            page.reload()
+            assert connected.acquire(timeout=60)
+    finally:
+        server.stop()
+    assert seen == [None, "visit 1"]
+    assert reads.take(12345) is None  # no connection of that id: nothing to hand out
