@@ -24,6 +24,7 @@ from webui.render_cache import FrameCache
 from webui.session import TOKEN_KEY, Session
 from webui.training_view import TrainingView
 from webui.viser_compat import EarlyStorageReads
+from webui.warm_up import start_warm_up
 
 # A page for labellers, not viser's debugging panel. Hidden: viser's upload toast ("File
 # uploaded successfully." once the bytes arrived, whether or not the server then stored them;
@@ -180,6 +181,15 @@ def build_server(config: UIConfig, *, render: RenderFunction | None = None) -> v
     renderer = ClipRenderer(FrameCache(config.cache_dir), render=render)
     composed = ComposedPairs()
     tokens = EarlyStorageReads(server, TOKEN_KEY)  # before any browser connects
+    if config.token:
+        start_warm_up(
+            config.server_url,
+            config.token,
+            renderer,
+            composed,
+            pairs=config.ahead + 1,
+            clip_height=config.clip_height,
+        )
     states: dict[int, BrowserState] = {}
     lock = threading.Lock()
 

@@ -18,19 +18,30 @@ import threading
 from collections import OrderedDict
 from concurrent.futures import Future
 from dataclasses import dataclass
+from typing import Protocol
 
 from server.client import LeopardAPIError, LeopardClient
-from server.schemas import EnvPublic, FragmentRef, QueryLease
+from server.schemas import EnvPublic, FragmentRef, QueryLease, QueryPublic
 from trainer.envs.ref import env_of
 from webui.frames import clip_size, decode_clip, encode_clip, side_by_side
 from webui.playback import playback_fps
 from webui.render_ahead import ClipRenderer
 from webui.render_cache import ClipKey
-from webui.session import Session
 
 POLL_SECONDS = 2.0
 PAIRS_KEPT = 64  # composed pairs kept in memory per process (a few MB of JPEG each at most)
 PairKey = tuple[str, FragmentRef, FragmentRef, int, int]  # env, fragments, height, quality
+
+
+class FeedSession(Protocol):
+    """What a feed needs of its browser's session (`webui.session.Session`)."""
+
+    @property
+    def api(self) -> LeopardClient | None: ...
+
+    def report(self, error: BaseException) -> None: ...
+
+    def notify(self) -> None: ...
 
 
 @dataclass(frozen=True)
@@ -97,7 +108,7 @@ class PairFeed:
 
     def __init__(
         self,
-        session: Session,
+        session: FeedSession,
         renderer: ClipRenderer,
         *,
         ahead: int = 3,
@@ -163,6 +174,11 @@ class PairFeed:
             pair = self._prepare(api, lease.query_id, lease.env, lease.run, fragments)
         self._wake.set()  # look ahead from here
         return pair
+
+    def prepare(self, query: QueryPublic) -> PreparedPair:
+        """Render (through the caches) and compose ``query``'s pair, without leasing it."""
+        fragments = (query.fragment_a, query.fragment_b)
+        return self._prepare(self._api(), query.id, query.env, query.run, fragments)
 
     def wanted(self, env: str, run: str | None) -> bool:
         """Whether a pair of (env, run) belongs to the chosen task."""
