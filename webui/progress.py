@@ -96,14 +96,16 @@ def trainer_text(run: RunPublic | None) -> str:
 
 
 def nothing_to_label_text(progress: Progress | None) -> str:
-    """What to say when there is no pair to show."""
-    if progress is not None and progress.finished:
+    """What to say when there is no pair to show (``progress`` None: not asked yet)."""
+    if progress is None:  # the page's first moment: do not guess whether a trainer runs
+        return "**Nothing to label yet.** Asking the server what the trainer is doing…"
+    if progress.finished:
         assert progress.run is not None
         return (
             f"**Nothing to label: run {progress.run.name} has {progress.run.phase}.** "
             "Thank you! No more pairs will come from it."
         )
-    if progress is not None and progress.run is None:
+    if progress.run is None:
         return (
             "**Nothing to label yet: waiting for a trainer to start.** Its first pairs appear "
             "here by themselves once it has rolled out its first agent trajectories."

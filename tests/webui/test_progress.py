@@ -56,6 +56,8 @@ def test_a_finished_run_says_so_instead_of_promising_pairs() -> None:
     text = nothing_to_label_text(done)
     assert "finished" in text and "appear" not in text
     assert "trainer to start" in nothing_to_label_text(Progress(answered=0, waiting=0))
+    # Before the first answer from the server the page does not claim a trainer is working.
+    assert "trainer is working" not in nothing_to_label_text(None)
     assert "appear" in nothing_to_label_text(Progress(answered=0, waiting=0, run=run("r")))
 
 
