@@ -16,6 +16,9 @@ Page load to the first playable pair, with a queue waiting (goal <= 1 s): the sh
 is opened ``--loads`` times (a fresh page each time, Python's clock from ``goto`` until a pair's
 caption and picture show), the first with an empty clip cache, the rest after it (the pair is
 cached on disk then, as for any labeller who opens the page after the look-ahead rendered it).
+The floor under that figure is viser's own page: ``--loads`` also times, in the same browser, a
+bare viser server that shows one caption and one picture as soon as the browser connects (no
+sign-in, no server, no rendering). Whatever the UI's page takes beyond it is the UI's.
 Run: ``MUJOCO_GL=egl python benchmarks/bench_ui_latency.py [--answers 20] [--think 2.0]
 [--loads 5]``; say the machine's load (``uptime``) beside the figures.
 """
@@ -30,12 +33,15 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import viser
 
 # The test helpers that start real processes live in the repository, not the installed package.
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from tests.support.server_process import running_server, temporary_database
+from tests.support.server_process import free_port, running_server, temporary_database
 from tests.webui.support import chromium, make_queries, register_env, running_ui
+from webui.frames import encode_jpeg
+from webui.viser_compat import show_jpeg
 
 LEFT = "Left is better [1]"
 # Click, then wait (per animation frame) until another query's caption and picture are showing.
@@ -73,6 +79,22 @@ def page_loads(url: str, *, loads: int, browser: Any) -> np.ndarray:
     return np.asarray(times)
 
 
+def bare_viser_loads(*, loads: int, browser: Any) -> np.ndarray:
+    """`page_loads` of a bare viser page: one caption and one 960x240 picture on connect."""
+    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+    picture = encode_jpeg(np.full((240, 960, 3), 128, dtype=np.uint8))
+
+    @server.on_client_connect
+    def _show(client: viser.ClientHandle) -> None:
+        client.gui.add_html('<div data-query="1">a pair</div>')
+        show_jpeg(client.gui.add_image(np.zeros((8, 8, 3), np.uint8), format="jpeg"), picture)
+
+    try:
+        return page_loads(f"http://127.0.0.1:{server.get_port()}", loads=loads, browser=browser)
+    finally:
+        server.stop()
+
+
 def measure(
     env: str, *, ahead: int, answers: int, think: float, browser: Any, loads: int = 0
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -104,8 +126,10 @@ def main() -> None:
     parser.add_argument("--think", type=float, default=2.0, help="seconds before each answer")
     parser.add_argument("--loads", type=int, default=5, help="page loads to time (shipped UI)")
     args = parser.parse_args()
-    runs, opened = {}, np.zeros(0)
+    runs, opened, bare = {}, np.zeros(0), np.zeros(0)
     with chromium() as browser:
+        if args.loads:
+            bare = bare_viser_loads(loads=args.loads, browser=browser)
         for name, ahead in (("baseline (render when leased)", 0), ("ui (render ahead)", 3)):
             loads = args.loads if ahead else 0
             runs[name], times = measure(
@@ -133,6 +157,11 @@ def main() -> None:
             f"page load to first pair: first (empty cache) {opened[0]:.0f} ms; later loads "
             f"p50 {np.percentile(warm, 50):.0f} ms, p95 {np.percentile(warm, 95):.0f} ms "
             f"(goal <= 1000 ms); ratio first/later p50 {opened[0] / np.percentile(warm, 50):.1f}"
+        )
+        floor = np.percentile(bare, 50)
+        print(
+            f"bare viser page (one picture on connect, same browser): p50 {floor:.0f} ms; "
+            f"ratio UI later loads p50 / bare p50 {np.percentile(warm, 50) / floor:.2f}"
         )
 
 
