@@ -65,6 +65,9 @@ def _run_oracle(args: argparse.Namespace) -> int:
             rng=np.random.default_rng(args.seed),
             config=OracleConfig(env=args.env, teacher=teacher),
         )
+        log.info(
+            "answering %s queries on %s (Ctrl-C stops)", args.env or "every env's", args.server
+        )
         try:
             if args.demos is not None:
                 oracle.upload_demonstrations(args.demos)

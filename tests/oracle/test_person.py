@@ -6,7 +6,7 @@ import logging
 import signal
 import subprocess
 import sys
-import time
+import threading
 
 import gymnasium
 import numpy as np
@@ -140,11 +140,27 @@ def test_the_oracle_stops_cleanly_on_ctrl_c(module_server: ServerProcess) -> Non
     command = [sys.executable, "-m", "leopard.cli", "oracle", "--server", module_server.url]
     command += ["--token", module_server.token("labeller"), "--env", lander]
     process = subprocess.Popen(command, stderr=subprocess.PIPE, text=True)
-    time.sleep(3.0)  # idle: no queries for this env
+    lines: list[str] = []
+    answering = threading.Event()
+    reader = threading.Thread(target=_collect, args=(process, lines, answering), daemon=True)
+    reader.start()
+    # Ctrl-C once it is answering (idle: no queries for this env), not while it still starts up.
+    assert answering.wait(timeout=60), "".join(lines)
     process.send_signal(signal.SIGINT)
-    _, stderr = process.communicate(timeout=30)
+    process.wait(timeout=30)
+    reader.join(timeout=5)
+    stderr = "".join(lines)
     assert process.returncode == 0, stderr
     assert "stopped: 0 answers" in stderr
+
+
+def _collect(process: subprocess.Popen[str], lines: list[str], answering: threading.Event) -> None:
+    """Keep ``process``'s stderr lines; set ``answering`` once the oracle says it answers."""
+    assert process.stderr is not None
+    for line in process.stderr:
+        lines.append(line)
+        if "answering leopard/LunarLander-v0 queries" in line:
+            answering.set()
 
 
 def test_repeated_demo_uploads_are_not_duplicated(
