@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import logging
 import signal
+import threading
 from types import FrameType
 
 
@@ -42,6 +43,17 @@ def _stop_on_sigterm(signum: int, frame: FrameType | None) -> None:
     raise KeyboardInterrupt  # `docker stop` ends the oracle like Ctrl-C
 
 
+def _stop_between_requests(stop: threading.Event) -> None:
+    """From now on Ctrl-C and SIGTERM set ``stop`` instead of raising: an HTTP request cut off
+    halfway by KeyboardInterrupt could leave the client's connection pool locked at exit."""
+
+    def request_stop(signum: int, frame: FrameType | None) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGINT, request_stop)
+    signal.signal(signal.SIGTERM, request_stop)
+
+
 def _run_oracle(args: argparse.Namespace) -> int:
     import numpy as np
 
@@ -59,20 +71,28 @@ def _run_oracle(args: argparse.Namespace) -> int:
         skip_threshold=args.skip_threshold,
     )
     signal.signal(signal.SIGTERM, _stop_on_sigterm)
+    stop = threading.Event()
+
+    def idle(seconds: float) -> None:
+        stop.wait(seconds)  # ends at once on Ctrl-C
+
     with LeopardClient(args.server, args.token) as client:
         oracle = Oracle(
             client,
+            sleep=idle,
             rng=np.random.default_rng(args.seed),
             config=OracleConfig(env=args.env, teacher=teacher),
-        )
-        log.info(
-            "answering %s queries on %s (Ctrl-C stops)", args.env or "every env's", args.server
         )
         try:
             if args.demos is not None:
                 oracle.upload_demonstrations(args.demos)
-            given = oracle.run(max_answers=args.max_answers)
-            log.info("done: %d answers %s", given, dict(oracle.answers))
+            _stop_between_requests(stop)
+            log.info(
+                "answering %s queries on %s (Ctrl-C stops)", args.env or "every env's", args.server
+            )
+            given = oracle.run(max_answers=args.max_answers, stop=stop)
+            outcome = "stopped" if stop.is_set() else "done"
+            log.info("%s: %d answers %s", outcome, given, dict(oracle.answers))
         except KeyboardInterrupt:
             log.info("stopped: %d answers %s", sum(oracle.answers.values()), dict(oracle.answers))
         except LeopardAPIError as error:  # a wrong token or env: retrying would not help

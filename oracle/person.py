@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import logging
+import threading
 import time
 from collections import Counter, OrderedDict
 from collections.abc import Callable
@@ -141,11 +142,12 @@ class Oracle:
         self.answers[choice] += 1
         return choice
 
-    def run(self, *, max_answers: int | None = None) -> int:
-        """Answer queries until ``max_answers`` are given (forever if None).
+    def run(self, *, max_answers: int | None = None, stop: threading.Event | None = None) -> int:
+        """Answer queries until ``max_answers`` are given (forever if None) or ``stop`` is set.
 
         Waits while no query is waiting or the server is unreachable; logs answers per minute.
-        Stop it with KeyboardInterrupt (Ctrl-C); the answers so far stay given.
+        ``stop`` is checked between requests, so none is cut off halfway (KeyboardInterrupt
+        also stops it); the answers so far stay given.
 
         Returns:
             The number of answers given by this call.
@@ -154,7 +156,7 @@ class Oracle:
             raise ValueError(f"max_answers must be >= 0, got {max_answers}")
         given = 0
         window_start, window_answers = self.clock(), 0
-        while max_answers is None or given < max_answers:
+        while (max_answers is None or given < max_answers) and not (stop and stop.is_set()):
             try:
                 answered = self.answer_one() is not None
             except ServerUnavailable as error:
