@@ -28,7 +28,7 @@ def first_open_queries(api: LeopardClient, count: int) -> list[QueryPublic]:
     return sorted(queries, key=lambda query: (-query.priority, query.id))[:count]
 
 
-class _NoPage:
+class NoPage:
     """The session of a feed that serves no browser: problems go to the process's log."""
 
     def __init__(self, api: LeopardClient) -> None:
@@ -56,7 +56,7 @@ def warm_up(
         LeopardAPIError, ServerUnavailable: from the server.
     """
     with LeopardClient(server_url, token) as api:
-        feed = PairFeed(_NoPage(api), renderer, ahead=0, clip_height=clip_height, composed=composed)
+        feed = PairFeed(NoPage(api), renderer, ahead=0, clip_height=clip_height, composed=composed)
         queries = first_open_queries(api, pairs)
         for query in queries:
             feed.prepare(query)

@@ -6,13 +6,12 @@ from pathlib import Path
 
 import numpy as np
 
-from server.client import LeopardClient
 from tests.support.server_process import ServerProcess
 from tests.webui.support import make_queries, register_env
 from webui.pair_feed import ComposedPairs, PairFeed
 from webui.render_ahead import ClipRenderer
 from webui.render_cache import FrameCache
-from webui.warm_up import warm_up
+from webui.warm_up import NoPage, warm_up
 
 ENV = "leopard/CliffWalking-v0"
 HEIGHT = 48
@@ -20,17 +19,6 @@ HEIGHT = 48
 
 def _no_rendering(*_args: object, **_kwargs: object) -> np.ndarray:
     raise AssertionError("rendered, though the pair should have been ready")
-
-
-class _Session:
-    def __init__(self, api: LeopardClient) -> None:
-        self.api: LeopardClient | None = api
-
-    def report(self, error: BaseException) -> None:
-        raise error
-
-    def notify(self) -> None:
-        pass
 
 
 def test_the_first_pairs_are_rendered_and_composed_before_any_lease(
@@ -49,7 +37,7 @@ def test_the_first_pairs_are_rendered_and_composed_before_any_lease(
     labeller = server.client("labeller")
     # A page's feed that cannot render: what it shows must come from the warm-up.
     feed = PairFeed(
-        _Session(labeller),
+        NoPage(labeller),
         ClipRenderer(FrameCache(cache), render=_no_rendering),
         ahead=0,
         clip_height=HEIGHT,
