@@ -263,6 +263,7 @@ class LeopardLoop:
                 pool,
                 n_newest=len(self.state.new_trajectories),
                 rng=self.rng,
+                cap_repeated_tails=self.parts.env.is_generic,
             )
             pairs = self.query_selection.pairs
             self.state.preferences += self.source.preferences(pool, pairs)

@@ -51,12 +51,14 @@ class LoopParts:
     """What one run rolls out and trains.
 
     Attributes:
+        env: the env it runs.
         recorder: the vectorised env, recording every episode that passes through it.
         venv: ``recorder`` with the learnt reward in place of the env's.
         reward_model: the learnt reward, trained in place.
         agent: the SB3 agent, learning on ``venv``.
     """
 
+    env: EnvRef
     recorder: RecordTrajectories
     venv: LearntRewardVecEnv
     reward_model: RewardNet
@@ -101,7 +103,7 @@ def build_loop_parts(env: EnvRef, config: LoopConfig) -> LoopParts:
     venv = LearntRewardVecEnv(recorder, reward_model)
     agent = make_agent(env.id, venv, seed=config.seed, device=config.device, **config.agent)
     venv.discount = agent_discount(agent)
-    return LoopParts(recorder, venv, reward_model, agent)
+    return LoopParts(env, recorder, venv, reward_model, agent)
 
 
 def load_loop_parts(env: EnvRef, config: LoopConfig, directory: Path) -> LoopParts:
@@ -115,4 +117,4 @@ def load_loop_parts(env: EnvRef, config: LoopConfig, directory: Path) -> LoopPar
     if isinstance(agent, OffPolicyAlgorithm):
         agent.load_replay_buffer(directory / REPLAY_BUFFER_FILE)
     venv.discount = agent_discount(agent)
-    return LoopParts(recorder, venv, reward_model, agent)
+    return LoopParts(env, recorder, venv, reward_model, agent)

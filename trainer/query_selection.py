@@ -104,6 +104,7 @@ def select_queries(
     *,
     n_newest: int,
     rng: np.random.Generator,
+    cap_repeated_tails: bool = False,
 ) -> QuerySelection:
     """``config.queries_per_iteration`` pairs of fragments of ``pool`` by
     ``config.query_selection``.
@@ -114,9 +115,13 @@ def select_queries(
         pool: every trajectory a fragment may come from, oldest first.
         n_newest: how many of the last trajectories are the newest rollouts.
         rng: draws the (candidate) pairs.
+        cap_repeated_tails: draw no fragment that starts inside a trajectory's repeated tail
+            after its first step (`trainer.fragments`): set for envs beyond the paper's, whose
+            early ends are padded; the paper's envs keep the paper's uniform starts.
     """
     strategy, count = config.query_selection, config.queries_per_iteration
     lengths = [t.length for t in pool]
+    last_starts = [t.repeated_tail_start for t in pool] if cap_repeated_tails else None
     beta = config.reward_training.beta_preferences
     if strategy not in SCORED:
         newest = strategy == "newest"
@@ -127,11 +132,16 @@ def select_queries(
             rng=rng,
             n_newest=n_newest if newest else 0,
             newest_fraction=config.newest_fraction if newest else 0.0,
+            last_starts=last_starts,
         )
         disagreement = _mean_disagreement(model, pool, pairs, beta)
         return QuerySelection(strategy, pairs, disagreement=disagreement)
     candidates = sample_fragment_pairs(
-        lengths, count * config.candidate_factor, fragment_length=config.fragment_length, rng=rng
+        lengths,
+        count * config.candidate_factor,
+        fragment_length=config.fragment_length,
+        rng=rng,
+        last_starts=last_starts,
     )
     probabilities = preference_probabilities(model, pool, candidates, beta=beta)
     scores = _SCORES[strategy](probabilities)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Literal
 
 import numpy as np
@@ -68,6 +69,20 @@ class Trajectory:
     def length(self) -> int:
         """Number of transitions T."""
         return int(self.actions.shape[0])
+
+    @cached_property
+    def repeated_tail_start(self) -> int:
+        """The first step of the run at the end in which the observation and the action repeat
+        the last ones (``T`` when there is none), such as an episode's absorbed tail: every
+        fragment that starts later in that run equals the one starting at its first step."""
+        last_observation = self.observations[-1]
+        steps = self.observations[:-1].reshape(self.length, -1)
+        repeats = np.all(steps == last_observation.reshape(1, -1), axis=1)
+        repeats &= np.all(
+            self.actions.reshape(self.length, -1) == self.actions[-1].reshape(1, -1), axis=1
+        )
+        differs = np.flatnonzero(~repeats)
+        return int(differs[-1]) + 1 if differs.size else 0
 
     @property
     def true_return(self) -> float:

@@ -10,16 +10,20 @@ import pytest
 import torch
 from gymnasium import spaces
 
-from trainer.config import EARLY_ENDS
+from oracle.synthetic import SyntheticFeedback
+from trainer.config import EARLY_ENDS, LoopConfig
 from trainer.envs.generic import absorbing_action
 from trainer.envs.resolve import resolve_env
-from trainer.parts import seeded_vec_env
+from trainer.fragments import sample_fragment_pairs
+from trainer.loop import LeopardLoop
+from trainer.parts import build_loop_parts, seeded_vec_env
 from trainer.reward_net import RewardNet
 from trainer.reward_wrapper import LearntRewardVecEnv, tail_weight
 from trainer.rollout import RecordTrajectories
 from trainer.types import Trajectory
 
 PUSH_LEFT = 0  # CartPole's first action: also the absorbing action of a Discrete space
+RNG = np.random.default_rng(0)
 
 
 class _AngleReward(torch.nn.Module):
@@ -156,3 +160,59 @@ def test_a_box_action_env_pays_its_tail_through_the_real_reward_model() -> None:
     assert trajectory.length == env.horizon
     np.testing.assert_array_equal(trajectory.actions[steps:], 0.0)
     assert np.all(trajectory.observations[steps:] == trajectory.observations[steps])
+
+
+def test_no_fragment_starts_inside_the_absorbed_tail_after_its_first_step() -> None:
+    ended, paid = _first_episode("tail_reward", learnt=False)
+    assert ended.repeated_tail_start == len(paid)  # the agent's steps, then the padding
+    second, _ = _first_episode("absorb", learnt=False)
+    pool = [ended, second]
+    starts = [ended.repeated_tail_start, second.repeated_tail_start]
+    pairs = sample_fragment_pairs([500, 500], 200, fragment_length=32, rng=RNG, last_starts=starts)
+    # Every start up to the tail's first step, none after: one wholly absorbed fragment is
+    # left (the pole's fall against nothing), where the plain draw gives 469 - len(paid) more.
+    assert {f.start for pair in pairs for f in pair} == set(range(len(paid) + 1))
+    assert second.repeated_tail_start == len(paid)  # pushing left through it: the same tail
+    assert all(pool[f.trajectory_index].length == 500 for pair in pairs for f in pair)
+
+def test_a_trajectory_without_repeated_steps_keeps_every_start() -> None:
+    episode, _ = _first_episode("tail_reward", learnt=False)
+    pendulum = resolve_env("Pendulum-v1")
+    recorder = RecordTrajectories(seeded_vec_env(pendulum, 1, 5, early_end="tail_reward"))
+    recorder.reset()
+    for step in range(200):
+        recorder.step(np.array([[np.sin(step)]], dtype=np.float32))
+    (swing,) = recorder.pop_completed()
+    recorder.close()
+    assert swing.repeated_tail_start == swing.length == 200
+    assert episode.repeated_tail_start < episode.length
+
+
+def test_the_loop_asks_about_the_live_part_of_envs_beyond_the_papers() -> None:
+    env = resolve_env("CartPole-v1")
+    config = LoopConfig(
+        seed=0,
+        iterations=1,
+        rollout_steps=1000,
+        n_envs=1,
+        queries_per_iteration=64,
+        fragment_length=32,
+    )
+    asked: list[tuple[list[Trajectory], list]] = []
+
+    def on_event(event: str, loop: LeopardLoop) -> None:
+        if event == "preferences" and loop.query_selection is not None:
+            asked.append((list(loop.state.pool), loop.query_selection.pairs))
+
+    loop = LeopardLoop(
+        config,
+        SyntheticFeedback(rng=np.random.default_rng(0)),
+        build_loop_parts(env, config),
+        rng=np.random.default_rng(1),
+        callback=on_event,
+    )
+    loop.run()
+    loop.parts.close()
+    ((pool, pairs),) = asked
+    assert all(t.repeated_tail_start < 100 for t in pool)  # random pushes drop the pole soon
+    assert all(f.start <= pool[f.trajectory_index].repeated_tail_start for p in pairs for f in p)

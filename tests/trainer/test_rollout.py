@@ -111,3 +111,29 @@ def test_fragment_sampling_rejects_impossible_requests() -> None:
         sample_fragment_pairs([10, 16], 1, fragment_length=16, rng=rng)
     with pytest.raises(ValueError, match="newest_fraction"):
         sample_fragment_pairs([20], 1, fragment_length=4, rng=rng, newest_fraction=2.0)
+
+
+def test_last_starts_cap_each_trajectorys_starts() -> None:
+    lengths = [100, 100, 40]
+    capped = sample_fragment_pairs(
+        lengths, 300, fragment_length=16, rng=np.random.default_rng(3), last_starts=[5, 200, 0]
+    )
+    starts: dict[int, set[int]] = {0: set(), 1: set(), 2: set()}
+    for fragment in (f for pair in capped for f in pair):
+        starts[fragment.trajectory_index].add(fragment.start)
+    assert starts[0] == set(range(6))
+    assert max(starts[1]) <= 84 and len(starts[1]) > 50  # a cap past the end changes nothing
+    assert starts[2] == {0}
+    # Caps that allow every start draw exactly what no caps draw.
+    free = [n - 16 for n in lengths]
+    same = [
+        sample_fragment_pairs(
+            lengths, 50, fragment_length=16, rng=np.random.default_rng(4), last_starts=caps
+        )
+        for caps in (None, free)
+    ]
+    assert same[0] == same[1]
+    with pytest.raises(ValueError, match="no two distinct fragments"):
+        sample_fragment_pairs(
+            [50], 1, fragment_length=16, rng=np.random.default_rng(0), last_starts=[0]
+        )
