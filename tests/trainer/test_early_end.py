@@ -175,6 +175,7 @@ def test_no_fragment_starts_inside_the_absorbed_tail_after_its_first_step() -> N
     assert second.repeated_tail_start == len(paid)  # pushing left through it: the same tail
     assert all(pool[f.trajectory_index].length == 500 for pair in pairs for f in pair)
 
+
 def test_a_trajectory_without_repeated_steps_keeps_every_start() -> None:
     episode, _ = _first_episode("tail_reward", learnt=False)
     pendulum = resolve_env("Pendulum-v1")
