@@ -206,3 +206,13 @@ def test_the_active_query_section_and_figure_need_an_active_query_method(tmp_pat
     rows = [line for line in active.splitlines() if line.startswith("| Preferences")]
     assert len(rows) == 2 and "uniform queries" in rows[1]  # beside the single model
     assert [path for path in figures if "active_queries" in path.name]
+
+
+def test_a_sweep_of_active_query_methods_alone_has_no_empty_baselines_heading(
+    tmp_path: Path,
+) -> None:
+    jobs = make_jobs(ENV, ["leopard-prefs-uniform"], 1, BUDGET)
+    run_jobs(jobs, tmp_path, job_fn=tiny_job, progress=False)
+    table = write_report(load_results(tmp_path), tmp_path)["table"].read_text()
+    assert "## Active query selection" in table
+    assert "paper Table 2" not in table

@@ -263,11 +263,13 @@ def table_markdown(summaries: Mapping[tuple[str, str], Summary]) -> str:
             *reference,
             "",
         ]
-    out += ["## LEOPARD against baselines (paper Table 2)", ""]
+    baselines = []
     for title, rows in BASELINE_SECTIONS:
         lines = _section_table(rows, envs, summaries, with_epochs=True)
         if lines:
-            out += [f"### {title}", "", *lines, ""]
+            baselines += [f"### {title}", "", *lines, ""]
+    if baselines:
+        out += ["## LEOPARD against baselines (paper Table 2)", "", *baselines]
     mix = _section_table(MIX_METHODS, envs, summaries, with_epochs=False)
     if mix:
         out += ["## LEOPARD with each feedback mix (paper Table 3)", "", *mix, ""]
