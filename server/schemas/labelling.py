@@ -56,10 +56,15 @@ class QueryPriority(BaseModel):
 
 
 class QueryUpdate(BaseModel):
-    """New priorities for open queries, and open queries to withdraw (never leased again)."""
+    """New priorities for open queries, and open queries to withdraw (never leased again).
+    An id may not be both re-scored and withdrawn (422 naming it)."""
 
     priorities: list[QueryPriority] = Field(default_factory=list, max_length=MAX_BULK)
-    withdraw: list[Id] = Field(default_factory=list, max_length=MAX_BULK)
+    withdraw: list[Id] = Field(
+        default_factory=list,
+        max_length=MAX_BULK,
+        description="ids to withdraw; none of them may also be in priorities",
+    )
 
 
 class QueryUpdateResult(BaseModel):

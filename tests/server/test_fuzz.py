@@ -2,11 +2,13 @@
 the served OpenAPI document: no failure at all (not only no 5xx).
 
 `schemathesis.toml` beside this file lists the operations whose bodies carry rules a JSON Schema
-cannot state (so a schema-valid body may get a 422), and why.
+cannot state (so a schema-valid body may get a 422), and why. A failure's report starts with the
+seed st ran under; ``LEOPARD_TEST_SEED=<seed>`` runs it again with that seed.
 """
 
 from __future__ import annotations
 
+import os
 import re
 import subprocess
 import sys
@@ -40,6 +42,8 @@ def test_every_operation_passes_every_schemathesis_check(
         "--header",
         f"Authorization: Bearer {leopard_server.tokens['admin']}",
     ]
+    if seed := os.environ.get("LEOPARD_TEST_SEED"):
+        command += ["--seed", seed]
     done = subprocess.run(  # in tmp_path: st keeps a cache in its working directory
         command, cwd=tmp_path, capture_output=True, text=True, timeout=900, check=False
     )

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import httpx
 import pytest
 
 from server.client import LeopardAPIError
@@ -83,6 +84,28 @@ def test_withdrawn_queries_are_never_leased_and_their_holder_is_refused(
     again = trainer.update_queries(withdraw=[held], priorities={free: 1.0})
     assert again.not_open == sorted([held, free]) and again.withdrawn == []
     assert trainer.get_query(held).withdrawn and not trainer.get_query(answered).withdrawn
+
+
+def test_a_query_both_re_scored_and_withdrawn_is_refused_by_id_and_nothing_changes(
+    leopard_server: ServerProcess,
+) -> None:
+    env = new_env(leopard_server.client("trainer"))
+    both, other = _queries(leopard_server, env, "r", 2)
+    trainer = leopard_server.client("trainer")
+    before = table_counts(leopard_server.db_url)
+    # The same id as a JSON float in one list and an integer in the other (schemathesis sent
+    # that): one query, so the update is contradictory.
+    body = {"priorities": [{"id": float(both), "priority": 3.0}], "withdraw": [other, both]}
+    response = httpx.post(
+        f"{leopard_server.url}/api/v1/queries/update",
+        json=body,
+        headers={"Authorization": f"Bearer {leopard_server.tokens['trainer']}"},
+    )
+    assert response.status_code == 422
+    assert f"[{both}] are both re-scored and withdrawn" in response.json()["detail"]
+    assert table_counts(leopard_server.db_url) == before
+    assert [trainer.get_query(q).is_open for q in (both, other)] == [True, True]
+    assert trainer.get_query(both).priority == 0.0
 
 
 def test_a_bulk_update_naming_an_unknown_query_changes_nothing(
