@@ -5,7 +5,7 @@
 - the server SIGKILLed: restarted, the trainer and the UI carry on, an answer sent while it was
   away is stored once; the launcher SIGKILLed: no child survives it;
 - SIGINT at random moments of reward and agent training: everything stops, and the next `up`
-  resumes without losing an answer or storing a trajectory twice.
+  resumes without losing an answer or a recorded trajectory, or storing a trajectory twice.
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ import sqlite3
 import subprocess
 import sys
 import time
+from collections import Counter
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -26,15 +27,20 @@ from typing import Any
 import pytest
 
 from server.client import LeopardAPIError, LeopardClient, ServerUnavailable
+from server.npz import decode_npz
 from tests.daemon.support import answer_queries
 from tests.e2e.test_up import alive, free_port, wait_for
+from trainer.daemon.checkpoint import CheckpointStore
 from trainer.daemon.runlock import lock_run_directory
+from trainer.loop_state import LoopState, trajectory_digest
+from trainer.types import Trajectory
 from webui.outbox import AnswerOutbox, PendingAnswer
 
 pytestmark = pytest.mark.e2e
 
 ENV = "leopard/CliffWalking-v0"
 HORIZON = 250
+N_ENVS = 4  # CliffWalking's PPO trains on 4 envs
 
 
 class Up:
@@ -115,6 +121,24 @@ def stacks() -> Iterator[list[Up]]:
 def rows(data_dir: Path, sql: str) -> list[tuple[Any, ...]]:
     with sqlite3.connect(data_dir / "leopard.db") as connection:
         return connection.execute(sql).fetchall()
+
+
+def stored_trajectories(data_dir: Path) -> Counter[str]:
+    """The content digest of every trajectory row on the server."""
+    sql = "SELECT b.data FROM trajectories t JOIN blobs b ON b.id = t.blob_id"
+    arrays = [decode_npz(data) for (data,) in rows(data_dir, sql)]
+    return Counter(trajectory_digest(Trajectory.from_arrays(a)) for a in arrays)
+
+
+def recorded_trajectories(data_dir: Path) -> Counter[str]:
+    """The content digest of every trajectory the trainer's latest checkpoint holds: its
+    pool, the latest phase's rollouts, and the episodes of an agent phase stopped part way."""
+    (run,) = data_dir.glob("runs/*")
+    latest = CheckpointStore(run / "checkpoints").latest()
+    assert latest is not None
+    state = LoopState.load(latest.path)
+    phase = [] if state.agent_phase is None else state.agent_phase.episodes
+    return Counter(map(trajectory_digest, state.pool + state.new_trajectories + phase))
 
 
 @pytest.mark.parametrize(
@@ -217,7 +241,9 @@ def test_sigint_at_random_moments_then_up_resumes_without_loss_or_duplicates(
     flags += ["--config", str(config)]
     data_dir = tmp_path / "data"
     stored: set[int] = set()
-    for phase, longest_wait in [("training_reward", 0.2), ("training_agent", 1.5)]:
+    recorded: Counter[str] = Counter()
+    stops = [("training_reward", 0.2), ("training_agent", 1.5)]
+    for phase, longest_wait in stops:
         stack = Up(data_dir, *flags, oracle=True)
         stacks.append(stack)
         stack.wait_phase(phase)
@@ -230,14 +256,23 @@ def test_sigint_at_random_moments_then_up_resumes_without_loss_or_duplicates(
         answers = {row[0] for row in rows(data_dir, "SELECT id FROM answers")}
         assert stored <= answers, seed  # nothing acknowledged was lost
         stored = answers
+        recorded |= recorded_trajectories(data_dir)
 
     stack = Up(data_dir, *flags, oracle=True)
     stacks.append(stack)
     stack.wait_phase("finished", timeout=600)
     stack.process.send_signal(signal.SIGINT)
     assert stack.finish(timeout=30)[0] == 0
-    trajectories = rows(data_dir, "SELECT COUNT(*) FROM trajectories")[0][0]
-    assert trajectories == rollout_steps // HORIZON, seed  # no phase's rollouts stored twice
+    # Every trajectory the trainer recorded, before a stop or since, is on the server once.
+    on_server = stored_trajectories(data_dir)
+    assert on_server == recorded_trajectories(data_dir), seed
+    assert not recorded - on_server, seed
+    # A stop in agent training drops the episodes then in progress: they live only in the
+    # stopped process's envs, were never recorded, and the resumed phase's envs start afresh,
+    # so the run may complete up to one episode per env fewer.
+    expected = rollout_steps // HORIZON
+    trajectories = sum(on_server.values())
+    assert expected - len(stops) * N_ENVS <= trajectories <= expected, seed  # none twice
     assert rows(data_dir, "SELECT COUNT(*) FROM queries")[0][0] == iterations * queries, seed
     orderings = sorted(data_dir.glob("runs/*/orderings/*.json"))
     used = json.loads(orderings[-1].read_text())
