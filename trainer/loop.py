@@ -10,7 +10,8 @@ every event ("random_rollouts", "preferences", "reward_model", "agent").
 A ``stop`` event ends the work early with `StopRequested`: random rollouts and reward training
 are simply abandoned (a resumed run repeats them), agent training stops at the next env step or
 before its next gradient step and leaves a state that resumes the same agent phase where it
-stopped.
+stopped. The episodes then in progress are not in that state (an env's state cannot be saved in
+general): a resumed phase's envs start new ones, so a stop may cost it one episode per env.
 """
 
 from __future__ import annotations
