@@ -200,6 +200,7 @@ def create_app(settings: Settings | None = None, *, check_schema: bool = True) -
         archive=settings.max_archive_bytes,
         json=settings.max_json_bytes,
     )
+    app.add_middleware(labelling.FastLane)  # inside the gate: it needs the caller
     app.add_middleware(Gate, tokens=app.state.tokens, limits=limits)
     return app
 

@@ -5,21 +5,31 @@ They are the server's hot path, so they skip what costs FastAPI more than the da
 parsed by pydantic straight from the raw bytes, app state and the caller's role are read
 directly, and the reply is serialised once. The OpenAPI document still describes both bodies
 and replies.
+
+`FastLane` goes further: it hands the plain form of both calls to these same functions before
+FastAPI's router sees them, which saves the route matching, the path parameter's validation
+and the exception middleware, most of what an answer cost the server besides its SQL. Anything
+else (another method, a query id out of range) takes FastAPI's way, so its answer is the same.
 """
 
 from __future__ import annotations
 
+import inspect
+import re
 import time
 from typing import Any, TypeVar
 
 from fastapi import APIRouter, Request, Response
 from fastapi.exceptions import RequestValidationError
 from pydantic import BaseModel, ValidationError
+from starlette.concurrency import run_in_threadpool
+from starlette.exceptions import HTTPException
+from starlette.types import ASGIApp, Receive, Scope, Send
 
 from server import leases
 from server.deps import IdPath, authorize, errors
-from server.gate import DEFERRED_DIGEST
-from server.schemas import AnswerCreate, AnswerPublic, LeaseRequest, QueryLease
+from server.gate import API_PREFIX, DEFERRED_DIGEST
+from server.schemas import MAX_INT, AnswerCreate, AnswerPublic, LeaseRequest, QueryLease
 
 router = APIRouter(tags=["labelling"])
 JSON = "application/json"
@@ -107,3 +117,55 @@ async def answer_query(query_id: IdPath, request: Request) -> Response:
     except leases.TokenRefused:
         raise await request.app.state.tokens.refusal(digest) from None
     return _json(answer, status_code=201)
+
+
+_LEASE_PATH = API_PREFIX + "/queries/lease"
+# The ids IdPath admits have no leading zero and at most 10 digits (MAX_INT is checked too).
+_ANSWER_PATH = re.compile(re.escape(API_PREFIX) + r"/queries/([1-9][0-9]{0,9})/answer")
+
+
+class FastLane:
+    """ASGI middleware (inside `server.gate`): ``POST /queries/lease`` and
+    ``POST /queries/{id}/answer`` go straight to their route functions, and an exception they
+    raise to the app's own handler for it, as FastAPI's exception middleware would do."""
+
+    def __init__(self, app: ASGIApp) -> None:
+        self.app = app
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http" or scope["method"] != "POST":
+            await self.app(scope, receive, send)
+            return
+        path = scope["path"]
+        query_id = None
+        if path != _LEASE_PATH:
+            matched = _ANSWER_PATH.fullmatch(path)
+            query_id = int(matched[1]) if matched else MAX_INT + 1
+            if query_id > MAX_INT:
+                await self.app(scope, receive, send)
+                return
+        request = Request(scope, receive)
+        try:
+            if query_id is None:
+                response = await lease_query(request)
+            else:
+                response = await answer_query(query_id, request)
+        except Exception as error:
+            response = await _handled(request, error)
+        await response(scope, receive, send)
+
+
+async def _handled(request: Request, error: Exception) -> Response:
+    """The response of the app's handler for ``error`` (found as Starlette finds it: by
+    status code for an HTTP exception, else by class); re-raised if there is none."""
+    handlers: dict[Any, Any] = request.app.exception_handlers
+    handler = handlers.get(error.status_code) if isinstance(error, HTTPException) else None
+    if handler is None:
+        handler = next((handlers[kind] for kind in type(error).__mro__ if kind in handlers), None)
+    if handler is None:
+        raise error
+    if inspect.iscoroutinefunction(handler):
+        response: Response = await handler(request, error)
+    else:
+        response = await run_in_threadpool(handler, request, error)
+    return response
