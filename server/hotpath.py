@@ -22,7 +22,7 @@ import asyncio
 import re
 import threading
 from collections.abc import AsyncIterator, Callable
-from contextlib import asynccontextmanager
+from contextlib import AbstractAsyncContextManager, asynccontextmanager
 from datetime import UTC, datetime
 from typing import Any
 
@@ -124,16 +124,16 @@ class HotPath:
             finally:
                 cursor.close()
 
-    @asynccontextmanager
-    async def atomic(self) -> AsyncIterator[Cursor]:
-        """A cursor for one lease or answer: on SQLite, `transaction`; on PostgreSQL, outside
-        any transaction block, because there the work is a single statement (a server-side
+    def atomic(self) -> AbstractAsyncContextManager[Cursor]:
+        """A cursor for one lease or answer: on SQLite, `transaction` itself (not wrapped in
+        another context manager: this runs on every call); on PostgreSQL, outside any
+        transaction block, because there the work is a single statement (a server-side
         function), which is a transaction by itself."""
-        if self._pool is None:
-            async with self.transaction() as cursor:
-                yield cursor
-            return
-        async with self._pool.connection() as connection, connection.cursor() as cursor:
+        return self.transaction() if self._pool is None else self._statement(self._pool)
+
+    @asynccontextmanager
+    async def _statement(self, pool: _AsyncPool) -> AsyncIterator[Cursor]:
+        async with pool.connection() as connection, connection.cursor() as cursor:
             yield Cursor(cursor, self.dialect, self._stamp)
 
     async def lookup(self, statement: SQL, params: dict[str, Any]) -> Any:
