@@ -20,6 +20,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 from trainer.agent import agent_class, agent_discount, agent_settings, make_agent
 from trainer.config import EarlyEnd, LoopConfig
+from trainer.envs.generic import absorbing_action
 from trainer.envs.ref import EnvRef
 from trainer.reward_net import RewardNet
 from trainer.reward_wrapper import LearntRewardVecEnv
@@ -83,7 +84,12 @@ def _environments(env: EnvRef, config: LoopConfig) -> tuple[RecordTrajectories, 
     # Seed the initial weights without touching torch's global generator.
     with torch.random.fork_rng():
         torch.manual_seed(config.seed)
-        reward_model = RewardNet(probe.observation_space, probe.action_space, config.reward_model)
+        reward_model = RewardNet(
+            probe.observation_space,
+            probe.action_space,
+            config.reward_model,
+            absorbing_action=absorbing_action(probe.action_space) if env.is_generic else None,
+        )
     probe.close()
     return recorder, reward_model.to(model_device(config.device))
 

@@ -10,6 +10,17 @@ With ``ensemble_size = K > 1`` the network holds K members with their own weight
 (`EnsembleLinear`), so all members run in one batched matrix product per layer; the reward the
 agent sees (`RewardNet.forward`) is the members' mean, and `RewardNet.member_rewards` gives
 each member's. With K = 1 the layers are plain `nn.Linear`: the single model, unchanged.
+
+Given an ``absorbing_action`` (envs beyond the paper's, `trainer.envs.generic`), the absorbing
+state of an early end is a state of its own, as in Discriminator-Actor-Critic (Kostrikov et
+al. 2019): a transition that stays on the same observation under that action is *absorbed*, and
+its reward is one learnt value per member (`RewardNet.absorbed_reward`), not the MLP's. Without
+it the MLP met the absorbed padding as ``(final observation, absorbing action, final
+observation)``, and since the absorbing action is also a real one (CartPole's "push left"),
+it learnt that action's worth from the padding: measured on CartPole-v1 (seed 0, after the
+first iteration), pushing left in the same live states was worth 0.20 less than pushing right,
+twice the margin between living and absorbed steps. A real step that leaves the observation
+exactly unchanged under the absorbing action (a grid world's wall) is valued as absorbed too.
 """
 
 from __future__ import annotations
@@ -162,6 +173,8 @@ class RewardNet(nn.Module):
         observation_space: Box or Discrete.
         action_space: Box or Discrete.
         config: architecture and inputs.
+        absorbing_action: the action of absorbed steps (`trainer.envs.generic.absorbing_action`);
+            given, absorbed transitions get a learnt value of their own (module docstring).
     """
 
     # Evaluate each distinct (s, a, s') once when both spaces are Discrete; see `__init__`.
@@ -170,12 +183,17 @@ class RewardNet(nn.Module):
     obs_mean: torch.Tensor
     obs_var: torch.Tensor
     obs_count: torch.Tensor
+    # With an absorbing state: the action that stands for its steps, and its learnt reward [K].
+    absorbing_action: torch.Tensor | None
+    absorbed_reward: nn.Parameter | None
 
     def __init__(
         self,
         observation_space: gym.Space,
         action_space: gym.Space,
         config: RewardNetConfig | None = None,
+        *,
+        absorbing_action: np.ndarray | None = None,
     ) -> None:
         super().__init__()
         self.config = config or RewardNetConfig()
@@ -212,6 +230,15 @@ class RewardNet(nn.Module):
         self.register_buffer("obs_mean", torch.zeros(obs_width))
         self.register_buffer("obs_var", torch.ones(obs_width))
         self.register_buffer("obs_count", torch.zeros((), dtype=torch.float64))
+        # Not saved: it follows from the action space, and the paper's envs' files stay as
+        # they were. Created last, so the MLP draws the same initial weights as without it.
+        self.absorbed_reward = None
+        if absorbing_action is None:
+            self.register_buffer("absorbing_action", None, persistent=False)
+        else:
+            action = torch.as_tensor(np.asarray(absorbing_action)).reshape(1, -1)
+            self.register_buffer("absorbing_action", action, persistent=False)
+            self.absorbed_reward = nn.Parameter(torch.zeros(self.n_members))
 
     def _linear_layers(self, input_width: int) -> list[nn.Linear]:
         widths = [input_width, *self.config.hidden_sizes, 1]
@@ -278,8 +305,40 @@ class RewardNet(nn.Module):
         """
         obs, act, next_obs = (x.to(self.device) for x in (obs, act, next_obs))
         if self.distinct_transitions and self._discrete:
-            return self._distinct_member_rewards(obs, act, next_obs)
-        return self._dense_member_rewards(obs, act, next_obs)
+            rewards = self._distinct_member_rewards(obs, act, next_obs)
+        else:
+            rewards = self._dense_member_rewards(obs, act, next_obs)
+        if self.absorbed_reward is None:
+            return rewards
+        absorbed = self.absorbed(obs, act, next_obs)
+        return torch.where(absorbed, self.absorbed_reward[:, None], rewards)
+
+    def absorbed(
+        self, obs: torch.Tensor, act: torch.Tensor, next_obs: torch.Tensor
+    ) -> torch.Tensor:
+        """``[N]`` bool: which transitions are absorbed (the observation stays exactly the same
+        under the absorbing action); all False without an absorbing action."""
+        obs, act, next_obs = (x.to(self.device) for x in (obs, act, next_obs))
+        if self.absorbing_action is None:
+            return torch.zeros(obs.shape[0], dtype=torch.bool, device=self.device)
+        rows = obs.shape[0]
+        stays = torch.all(obs.reshape(rows, -1) == next_obs.reshape(rows, -1), dim=1)
+        fixed = self.absorbing_action.to(act.dtype)
+        return stays & torch.all(act.reshape(rows, -1) == fixed, dim=1)
+
+    def normalizer_observations(self, trajectory: Trajectory) -> np.ndarray:
+        """The observations of ``trajectory`` that live transitions start from or reach: the
+        first one and those reached by a step that is not absorbed. The absorbed padding's
+        repeats (95% of a random CartPole-v1 trajectory) never reach the MLP, so they do not
+        shape its input statistics."""
+        if self.absorbing_action is None:
+            return trajectory.observations
+        observations = torch.as_tensor(trajectory.observations)
+        absorbed = self.absorbed(
+            observations[:-1], torch.as_tensor(trajectory.actions), observations[1:]
+        )
+        keep = np.concatenate([[True], ~absorbed.cpu().numpy()])
+        return trajectory.observations[keep]
 
     def _distinct_member_rewards(
         self, obs: torch.Tensor, act: torch.Tensor, next_obs: torch.Tensor

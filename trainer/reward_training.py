@@ -110,8 +110,9 @@ def gradient_steps(
     stop: threading.Event | None = None,
 ) -> Iterator[float]:
     """AdamW steps on fresh batches of ``dataset``, yielding each step's loss; the caller decides
-    when to stop. The observation normaliser is first updated with the full trajectories; an
-    ensemble's members each draw their bootstrap of ``dataset``.
+    when to stop. The observation normaliser is first updated with the full trajectories
+    (`RewardNet.normalizer_observations`); an ensemble's members each draw their bootstrap of
+    ``dataset``.
 
     Raises:
         StopRequested: before a step, once ``stop`` is set.
@@ -119,7 +120,7 @@ def gradient_steps(
     """
     full = dataset.full_trajectories()
     if full:
-        model.update_normalizer(np.concatenate([t.observations for t in full]))
+        model.update_normalizer(np.concatenate([model.normalizer_observations(t) for t in full]))
     loss_fn = loss_factory(dataset, config)
     bootstrap = None
     if model.n_members > 1:
@@ -157,7 +158,7 @@ def train_reward_model(
 
     Args:
         model: the reward model; its observation normaliser is first updated with the
-            dataset's full trajectories.
+            dataset's full trajectories (`RewardNet.normalizer_observations`).
         dataset: all feedback so far.
         rng: draws the batches.
         config: optimiser, batch sizes, betas, smoothness, stopping rule.

@@ -217,3 +217,126 @@ def test_the_loop_asks_about_the_live_part_of_envs_beyond_the_papers() -> None:
     ((pool, pairs),) = asked
     assert all(t.repeated_tail_start < 100 for t in pool)  # random pushes drop the pole soon
     assert all(f.start <= pool[f.trajectory_index].repeated_tail_start for p in pairs for f in p)
+
+
+def _pushing_left_model(seed: int = 3) -> tuple[RewardNet, Trajectory]:
+    """The reward model `build_loop_parts` makes for CartPole-v1, and its first recorded
+    episode pushing left (the absorbing action)."""
+    config = LoopConfig(seed=seed, iterations=1, rollout_steps=1000, n_envs=1)
+    parts = build_loop_parts(resolve_env("CartPole-v1"), config)
+    parts.close()
+    episode, _ = _first_episode("tail_reward", learnt=False)
+    return parts.reward_model, episode
+
+
+def test_absorbed_steps_get_the_absorbing_states_own_learnt_reward() -> None:
+    model, episode = _pushing_left_model()
+    assert model.absorbed_reward is not None
+    with torch.no_grad():
+        model.absorbed_reward.fill_(0.7)
+        obs = torch.as_tensor(episode.observations)
+        act = torch.as_tensor(episode.actions)
+        absorbed = model.absorbed(obs[:-1], act, obs[1:]).numpy()
+        rewards = model(obs[:-1], act, obs[1:]).numpy()
+    tail = episode.repeated_tail_start
+    np.testing.assert_array_equal(absorbed, np.arange(500) >= tail)
+    np.testing.assert_allclose(rewards[tail:], 0.7)
+    # The live steps, pushing left as the padding does, are the MLP's, not the absorbed value.
+    assert np.all(np.abs(rewards[:tail] - 0.7) > 1e-3)
+    assert len(set(rewards[:tail].round(6))) == tail
+
+
+def test_the_tail_pays_the_absorbing_states_learnt_reward() -> None:
+    model, episode = _pushing_left_model()
+    assert model.absorbed_reward is not None
+    with torch.no_grad():
+        model.absorbed_reward.fill_(0.7)
+    recorder = RecordTrajectories(
+        seeded_vec_env(resolve_env("CartPole-v1"), 1, 3, early_end="tail_reward")
+    )
+    venv = LearntRewardVecEnv(recorder, model, discount=0.9)
+    venv.reset()
+    paid = []
+    while not recorder.pop_completed():
+        paid.append(float(venv.step(np.array([PUSH_LEFT]))[1][0]))
+    venv.close()
+    steps = episode.repeated_tail_start
+    assert len(paid) == steps
+    last = episode.observations[steps - 1 : steps + 1]
+    with torch.no_grad():
+        terminal = float(
+            model(torch.as_tensor(last[:1]), torch.tensor([PUSH_LEFT]), torch.as_tensor(last[1:]))
+        )
+    expected = terminal + 0.7 * float(tail_weight(np.array([500 - steps]), 0.9)[0])
+    np.testing.assert_allclose(paid[-1], expected, rtol=1e-5)
+
+
+def test_the_normaliser_sees_the_live_observations_only() -> None:
+    model, episode = _pushing_left_model()
+    live = episode.observations[: episode.repeated_tail_start + 1]
+    np.testing.assert_array_equal(model.normalizer_observations(episode), live)
+    plain = RewardNet(model.observation_space, model.action_space)
+    np.testing.assert_array_equal(plain.normalizer_observations(episode), episode.observations)
+
+
+def test_a_model_without_absorbing_state_is_the_plain_one() -> None:
+    """The paper's envs build their reward model without an absorbing action: the same
+    parameters, initial weights and saved keys as before it existed."""
+    env = resolve_env("CartPole-v1")
+    probe = env.make()
+    torch.manual_seed(0)
+    plain = RewardNet(probe.observation_space, probe.action_space)
+    torch.manual_seed(0)
+    absorbing = RewardNet(
+        probe.observation_space,
+        probe.action_space,
+        absorbing_action=absorbing_action(probe.action_space),
+    )
+    probe.close()
+    assert plain.absorbed_reward is None and plain.absorbing_action is None
+    assert set(absorbing.state_dict()) == set(plain.state_dict()) | {"absorbed_reward"}
+    for name, weights in plain.state_dict().items():
+        torch.testing.assert_close(absorbing.state_dict()[name], weights, rtol=0, atol=0)
+
+
+def test_padding_with_a_real_action_does_not_teach_that_actions_worth() -> None:
+    """Random CartPole-v1 episodes fall after about 22 of 500 steps and are padded with "push
+    left". Learnt from the oracle, both actions of live steps are worth about the same, and
+    clearly more than the absorbing state. When the MLP learnt the padding too (config seeds
+    0-3), the margin was 0.06-0.15 and pushing left was worth 0.12-0.20 less than pushing
+    right; with the absorbing state's own value, margins 0.41-0.62, gaps 0.03-0.14."""
+    env = resolve_env("CartPole-v1")
+    config = LoopConfig(
+        seed=0,
+        iterations=1,
+        rollout_steps=2000,
+        n_envs=1,
+        queries_per_iteration=64,
+        fragment_length=32,
+    )
+    loop = LeopardLoop(
+        config,
+        SyntheticFeedback(rng=np.random.default_rng(0)),
+        build_loop_parts(env, config),
+        rng=np.random.default_rng(1),
+    )
+    loop.start()
+    pool = loop.state.new_trajectories
+    loop.iterate()
+    loop.parts.close()
+    model = loop.parts.reward_model
+    assert model.absorbed_reward is not None
+    live = [t.repeated_tail_start for t in pool]
+    obs = torch.as_tensor(
+        np.concatenate([t.observations[:n] for t, n in zip(pool, live, strict=True)])
+    )
+    reached = torch.as_tensor(
+        np.concatenate([t.observations[1 : n + 1] for t, n in zip(pool, live, strict=True)])
+    )
+    actions = np.concatenate([t.actions[:n] for t, n in zip(pool, live, strict=True)])
+    with torch.no_grad():
+        rewards = model(obs, torch.as_tensor(actions), reached).numpy()
+    left, right = rewards[actions == PUSH_LEFT].mean(), rewards[actions != PUSH_LEFT].mean()
+    margin = min(left, right) - float(model.absorbed_reward.detach().mean())
+    assert margin > 0.2
+    assert abs(left - right) < 0.5 * margin
