@@ -8,7 +8,8 @@ in ``info["true_reward"]`` for evaluation and logging.
 An episode that ended before its fixed horizon without stepping through the absorbing state
 (``info["absorbed_steps"]`` k, `trainer.envs.generic.FixedHorizon` with ``terminate_early``) is
 paid, on its terminal step, what those k steps would have earned: with ``r_abs`` the learnt
-reward of staying in the final state under ``info["absorbing_action"]``, the terminal reward
+reward of staying in the final state under ``info["absorbing_action"]`` (the absorbing state's
+own learnt value for a model with one, `trainer.reward_net`), the terminal reward
 gains ``sum_{i=1..k} discount^i * r_abs``. That is their worth, discounted as the agent
 discounts, had the agent walked through them, so the agent's objective is the fixed-horizon one
 while none of its rollout steps is spent absorbed.

@@ -340,3 +340,25 @@ def test_padding_with_a_real_action_does_not_teach_that_actions_worth() -> None:
     margin = min(left, right) - float(model.absorbed_reward.detach().mean())
     assert margin > 0.2
     assert abs(left - right) < 0.5 * margin
+
+
+def test_an_env_that_never_ends_early_gets_the_same_learnt_rewards() -> None:
+    env = resolve_env("Pendulum-v1")
+    recorder = RecordTrajectories(seeded_vec_env(env, 1, 5, early_end="tail_reward"))
+    recorder.reset()
+    for step in range(200):
+        recorder.step(np.array([[0.0 if step % 2 else np.sin(step)]], dtype=np.float32))
+    (swing,) = recorder.pop_completed()
+    recorder.close()
+    space = recorder.observation_space, recorder.action_space
+    torch.manual_seed(0)
+    plain = RewardNet(*space)
+    torch.manual_seed(0)
+    model = RewardNet(*space, absorbing_action=absorbing_action(recorder.action_space))
+    np.testing.assert_array_equal(model.normalizer_observations(swing), swing.observations)
+    obs, act = torch.as_tensor(swing.observations), torch.as_tensor(swing.actions)
+    assert not model.absorbed(obs[:-1], act, obs[1:]).any()  # half its actions are 0.0
+    with torch.no_grad():
+        torch.testing.assert_close(
+            model(obs[:-1], act, obs[1:]), plain(obs[:-1], act, obs[1:]), rtol=0, atol=0
+        )
