@@ -5,6 +5,8 @@ fixed-horizon one (real CartPole-v1, a constructed reward model)."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -16,7 +18,7 @@ from trainer.envs.generic import absorbing_action
 from trainer.envs.resolve import resolve_env
 from trainer.fragments import sample_fragment_pairs
 from trainer.loop import LeopardLoop
-from trainer.parts import build_loop_parts, seeded_vec_env
+from trainer.parts import build_loop_parts, load_loop_parts, seeded_vec_env
 from trainer.reward_net import RewardNet
 from trainer.reward_wrapper import LearntRewardVecEnv, tail_weight
 from trainer.rollout import RecordTrajectories
@@ -362,3 +364,21 @@ def test_an_env_that_never_ends_early_gets_the_same_learnt_rewards() -> None:
         torch.testing.assert_close(
             model(obs[:-1], act, obs[1:]), plain(obs[:-1], act, obs[1:]), rtol=0, atol=0
         )
+
+
+def test_the_absorbing_states_value_is_saved_and_loaded(tmp_path: Path) -> None:
+    env = resolve_env("CartPole-v1")
+    config = LoopConfig(seed=0, iterations=1, rollout_steps=1000, n_envs=1)
+    parts = build_loop_parts(env, config)
+    assert parts.reward_model.absorbed_reward is not None
+    with torch.no_grad():
+        parts.reward_model.absorbed_reward.fill_(-0.3)
+    parts.save(tmp_path)
+    parts.close()
+    loaded = load_loop_parts(env, config, tmp_path)
+    loaded.close()
+    assert loaded.reward_model.absorbed_reward is not None
+    np.testing.assert_array_equal(
+        loaded.reward_model.absorbed_reward.detach().numpy(), np.float32([-0.3])
+    )
+    np.testing.assert_array_equal(loaded.reward_model.absorbing_action.numpy(), [[PUSH_LEFT]])
