@@ -377,8 +377,9 @@ def test_the_absorbing_states_value_is_saved_and_loaded(tmp_path: Path) -> None:
     parts.close()
     loaded = load_loop_parts(env, config, tmp_path)
     loaded.close()
-    assert loaded.reward_model.absorbed_reward is not None
+    model = loaded.reward_model
+    assert model.absorbed_reward is not None and model.absorbing_action is not None
     np.testing.assert_array_equal(
-        loaded.reward_model.absorbed_reward.detach().numpy(), np.float32([-0.3])
+        model.absorbed_reward.detach().numpy(), np.array([-0.3], dtype=np.float32)
     )
-    np.testing.assert_array_equal(loaded.reward_model.absorbing_action.numpy(), [[PUSH_LEFT]])
+    np.testing.assert_array_equal(model.absorbing_action.numpy(), [[PUSH_LEFT]])
