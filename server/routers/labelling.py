@@ -136,14 +136,13 @@ class FastLane:
         if scope["type"] != "http" or scope["method"] != "POST":
             await self.app(scope, receive, send)
             return
-        path = scope["path"]
         query_id = None
-        if path != _LEASE_PATH:
-            matched = _ANSWER_PATH.fullmatch(path)
-            query_id = int(matched[1]) if matched else MAX_INT + 1
-            if query_id > MAX_INT:
+        if scope["path"] != _LEASE_PATH:
+            matched = _ANSWER_PATH.fullmatch(scope["path"])
+            if matched is None or int(matched[1]) > MAX_INT:
                 await self.app(scope, receive, send)
                 return
+            query_id = int(matched[1])
         request = Request(scope, receive)
         try:
             if query_id is None:

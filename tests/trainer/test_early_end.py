@@ -5,6 +5,7 @@ fixed-horizon one (real CartPole-v1, a constructed reward model)."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -191,29 +192,36 @@ def test_a_trajectory_without_repeated_steps_keeps_every_start() -> None:
     assert episode.repeated_tail_start < episode.length
 
 
-def test_the_loop_asks_about_the_live_part_of_envs_beyond_the_papers() -> None:
-    env = resolve_env("CartPole-v1")
+def _cartpole_loop(
+    rollout_steps: int, callback: Callable[[str, LeopardLoop], None] | None = None
+) -> LeopardLoop:
+    """One iteration of LEOPARD on CartPole-v1 (one env, 64 queries of 32-step fragments)
+    answered by the synthetic oracle."""
     config = LoopConfig(
         seed=0,
         iterations=1,
-        rollout_steps=1000,
+        rollout_steps=rollout_steps,
         n_envs=1,
         queries_per_iteration=64,
         fragment_length=32,
     )
+    return LeopardLoop(
+        config,
+        SyntheticFeedback(rng=np.random.default_rng(0)),
+        build_loop_parts(resolve_env("CartPole-v1"), config),
+        rng=np.random.default_rng(1),
+        callback=callback,
+    )
+
+
+def test_the_loop_asks_about_the_live_part_of_envs_beyond_the_papers() -> None:
     asked: list[tuple[list[Trajectory], list]] = []
 
     def on_event(event: str, loop: LeopardLoop) -> None:
         if event == "preferences" and loop.query_selection is not None:
             asked.append((list(loop.state.pool), loop.query_selection.pairs))
 
-    loop = LeopardLoop(
-        config,
-        SyntheticFeedback(rng=np.random.default_rng(0)),
-        build_loop_parts(env, config),
-        rng=np.random.default_rng(1),
-        callback=on_event,
-    )
+    loop = _cartpole_loop(1000, on_event)
     loop.run()
     loop.parts.close()
     ((pool, pairs),) = asked
@@ -307,21 +315,7 @@ def test_padding_with_a_real_action_does_not_teach_that_actions_worth() -> None:
     clearly more than the absorbing state. When the MLP learnt the padding too (config seeds
     0-3), the margin was 0.06-0.15 and pushing left was worth 0.12-0.20 less than pushing
     right; with the absorbing state's own value, margins 0.41-0.62, gaps 0.03-0.14."""
-    env = resolve_env("CartPole-v1")
-    config = LoopConfig(
-        seed=0,
-        iterations=1,
-        rollout_steps=2000,
-        n_envs=1,
-        queries_per_iteration=64,
-        fragment_length=32,
-    )
-    loop = LeopardLoop(
-        config,
-        SyntheticFeedback(rng=np.random.default_rng(0)),
-        build_loop_parts(env, config),
-        rng=np.random.default_rng(1),
-    )
+    loop = _cartpole_loop(2000)
     loop.start()
     pool = loop.state.new_trajectories
     loop.iterate()
