@@ -75,6 +75,7 @@ class Session:
         self._closed = threading.Event()
         self._wake = threading.Event()
         self._sign_in_lock = threading.Lock()
+        self._signed_out = False
         gui = client.gui
         self.gui_error = gui.add_markdown("", visible=False, order=-100)
         self.gui_token = gui.add_text("Token", initial_value="", visible=False, order=-99)
@@ -107,13 +108,20 @@ class Session:
         self._ask_signed_out()
 
     def _ask_signed_out(self) -> None:
+        self._signed_out = True
         self.gui_error.content = SIGNED_OUT
         self.gui_error.visible = True
         self.gui_token.visible = True
         self.gui_sign_in.visible = True
 
     def report(self, error: BaseException) -> None:
-        """Show ``error`` as one plain sentence (and the token form when the token is at fault)."""
+        """Show a view's ``error`` as one plain sentence (and the token form when the token is at
+        fault). Signed out, it is dropped: a request the sign-out cut off fails late, and its
+        sentence would replace the sign-in prompt."""
+        if not self._signed_out:
+            self._show(error)
+
+    def _show(self, error: BaseException) -> None:
         self.gui_error.content = describe(error, server_url=self.server_url)
         self.gui_error.visible = True
         asks_token = is_auth_error(error)
@@ -149,7 +157,7 @@ class Session:
         token = remembered or (self._default_token if is_local(self.client) else None)
         while not self._closed.is_set() and self.api is None:
             if token is None:
-                self.report(TokenMissing())
+                self._show(TokenMissing())
                 return  # the Sign in button takes it from here
             if self._try_token(token):
                 return
@@ -164,17 +172,18 @@ class Session:
     def _sign_in(self, token: str) -> bool:
         """Check ``token`` with the server; on success it replaces any earlier one."""
         if not token:
-            self.report(TokenMissing())
+            self._show(TokenMissing())
             return False
         api = LeopardClient(self.server_url, token)
         try:
             me = api.whoami()
         except Exception as error:
             api.close()
-            self.report(error)
+            self._show(error)
             return False
         self.client.local_storage.set_item(TOKEN_KEY, token)
         self.labeller, self.role = me.name, me.role
+        self._signed_out = False
         first, earlier, self.api = self.api is None, self.api, api
         if earlier is not None:
             earlier.close()  # a revoked token was replaced from the form
