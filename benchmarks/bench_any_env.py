@@ -76,8 +76,9 @@ def true_reward_arm(env: EnvRef, config: LoopConfig) -> float:
     recorder = RecordTrajectories(
         seeded_vec_env(env, n_envs, config.seed, early_end=config.early_end)
     )
-    agent = make_agent(env.id, recorder, seed=config.seed)
     steps = config.steps_per_iteration
+    planned = config.iterations * steps
+    agent = make_agent(env.id, recorder, seed=config.seed, planned_timesteps=planned)
     collect_trajectories(recorder, None, steps, rng=np.random.default_rng([config.seed, 0]))
     recorder.pop_completed()
     last: list[Trajectory] = []

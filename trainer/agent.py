@@ -1,5 +1,13 @@
 """The RL agent: SB3 SAC for Box actions, PPO for Discrete, with RL Baselines3 Zoo settings
-(`trainer.zoo`), turned into constructor arguments."""
+(`trainer.zoo`), turned into constructor arguments.
+
+The zoo's ``lin_<x>`` schedules decay from x to 0 over the zoo's whole budget, in one ``learn``
+call. The loop calls ``learn`` once per iteration, and SB3 measures a schedule's progress within
+each call: every phase would decay to 0 on its own, starting lower each time (1/k of x in the
+k-th), so the later phases, trained on the better reward models, would barely learn. With
+``planned_timesteps`` (`make_agent`) the agent measures that progress over all its phases
+instead, as the zoo intends.
+"""
 
 from __future__ import annotations
 
@@ -16,7 +24,27 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from trainer.zoo import Algorithm, default_algorithm, zoo_entry
 
-_ALGORITHMS: dict[str, type[BaseAlgorithm]] = {"PPO": PPO, "SAC": SAC}
+
+class _PlannedProgress:
+    """Schedules' progress over ``planned_timesteps`` agent steps in all, across ``learn``
+    calls (module docstring); 0 (the default): over each call, as SB3 does."""
+
+    planned_timesteps: int = 0
+
+    def _update_current_progress_remaining(self, num_timesteps: int, total_timesteps: int) -> None:
+        total = max(total_timesteps, self.planned_timesteps)
+        super()._update_current_progress_remaining(num_timesteps, total)  # type: ignore[misc]
+
+
+class LoopPPO(_PlannedProgress, PPO):
+    """PPO whose schedules may span the loop's phases."""
+
+
+class LoopSAC(_PlannedProgress, SAC):
+    """SAC whose schedules may span the loop's phases."""
+
+
+_ALGORITHMS: dict[str, type[BaseAlgorithm]] = {"PPO": LoopPPO, "SAC": LoopSAC}
 
 
 @dataclass(frozen=True)
@@ -68,13 +96,22 @@ def agent_class(env_id: str, action_space: gym.Space) -> type[BaseAlgorithm]:
     return _ALGORITHMS[default_algorithm(env_id, action_space)]
 
 
-def make_agent(env_id: str, venv: VecEnv, *, seed: int, **overrides: Any) -> BaseAlgorithm:
+def make_agent(
+    env_id: str,
+    venv: VecEnv,
+    *,
+    seed: int,
+    planned_timesteps: int = 0,
+    **overrides: Any,
+) -> BaseAlgorithm:
     """A fresh SB3 agent for ``venv`` with the zoo's hyperparameters for ``env_id``.
 
     Args:
         env_id: picks the algorithm and hyperparameters (leopard id or zoo key).
         venv: the (reward-wrapped) vectorised environment to learn on.
         seed: seeds the agent's networks and sampling.
+        planned_timesteps: the agent steps of all the ``learn`` calls it will get; schedules
+            decay over them (module docstring). 0: over each call.
         **overrides: constructor arguments that replace the zoo's (e.g. ``device="cpu"``).
     """
     settings = agent_settings(env_id, venv.action_space)
@@ -82,7 +119,9 @@ def make_agent(env_id: str, venv: VecEnv, *, seed: int, **overrides: Any) -> Bas
     policy = settings.policy
     if policy == "MlpPolicy" and _large_image(venv.observation_space):
         policy = "CnnPolicy"
-    return _ALGORITHMS[settings.algorithm](policy, venv, seed=seed, **kwargs)
+    agent = _ALGORITHMS[settings.algorithm](policy, venv, seed=seed, **kwargs)
+    agent.planned_timesteps = planned_timesteps  # type: ignore[attr-defined]  # saved with it
+    return agent
 
 
 def agent_discount(agent: BaseAlgorithm) -> float:

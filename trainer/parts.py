@@ -107,7 +107,14 @@ def build_loop_parts(env: EnvRef, config: LoopConfig) -> LoopParts:
     """Fresh parts for a new run of ``env``: seeded envs, reward model and agent."""
     recorder, reward_model = _environments(env, config)
     venv = LearntRewardVecEnv(recorder, reward_model)
-    agent = make_agent(env.id, venv, seed=config.seed, device=config.device, **config.agent)
+    agent = make_agent(
+        env.id,
+        venv,
+        seed=config.seed,
+        planned_timesteps=config.iterations * config.steps_per_iteration,
+        device=config.device,
+        **config.agent,
+    )
     venv.discount = agent_discount(agent)
     return LoopParts(env, recorder, venv, reward_model, agent)
 

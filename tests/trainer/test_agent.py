@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 from importlib import resources
+from pathlib import Path
 
 import gymnasium as gym
 import pytest
 import yaml
 from stable_baselines3 import PPO, SAC
 
-from trainer.agent import agent_settings, make_agent
+from trainer.agent import agent_class, agent_settings, make_agent
 from trainer.envs.ref import EnvRef
 from trainer.parts import seeded_vec_env
 from trainer.zoo import CLIFF_WALKING_PPO, zoo_hyperparams
@@ -70,3 +71,26 @@ def test_make_agent_builds_the_right_algorithm() -> None:
         "Pendulum-v1", seeded_vec_env(EnvRef("Pendulum-v1"), 1, 0), seed=0, buffer_size=100
     )
     assert isinstance(pendulum, SAC) and pendulum.buffer_size == 100
+
+
+def _learning_rate(agent: PPO) -> float:
+    return float(agent.policy.optimizer.param_groups[0]["lr"])
+
+
+def test_planned_schedules_decay_once_over_all_phases(tmp_path: Path) -> None:
+    """The loop calls learn() once per phase; the zoo's lin_0.001 must decay over all of them,
+    not restart each call and reach 0 at the end of every phase."""
+    venv = seeded_vec_env(EnvRef("CartPole-v1"), 8, 0)
+    phase = 512  # two PPO rollouts of 8 envs x 32 steps
+    planned = make_agent("CartPole-v1", venv, seed=0, planned_timesteps=4 * phase)
+    per_call = make_agent("CartPole-v1", seeded_vec_env(EnvRef("CartPole-v1"), 8, 0), seed=0)
+    for k in (1, 2):
+        planned.learn(phase, reset_num_timesteps=False)
+        per_call.learn(phase, reset_num_timesteps=False)
+        # The last update of phase k ran at progress 1 - k/4 of the plan.
+        assert _learning_rate(planned) == pytest.approx(0.001 * (1 - k / 4))
+        assert _learning_rate(per_call) == 0.0  # SB3 alone: each call decays to 0
+    planned.save(tmp_path / "agent.zip")  # a resumed run keeps its plan
+    resumed = agent_class("CartPole-v1", venv.action_space).load(tmp_path / "agent.zip", env=venv)
+    resumed.learn(phase, reset_num_timesteps=False)
+    assert _learning_rate(resumed) == pytest.approx(0.001 * (1 - 3 / 4))

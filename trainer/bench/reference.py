@@ -38,9 +38,12 @@ def run_true_reward_job(job: Job) -> dict[str, Any]:
     # The true reward of the absorbing state is 0: ending there costs the agent nothing.
     venv = seeded_vec_env(env, n_envs, job.seed, early_end="tail_reward")
     recorder = RecordTrajectories(venv)
-    agent = make_agent(env.id, recorder, seed=job.seed, device=job.device)
-    rng = np.random.default_rng([job.seed, 0])
     steps = budget.steps_per_iteration
+    planned = budget.iterations * steps
+    agent = make_agent(
+        env.id, recorder, seed=job.seed, planned_timesteps=planned, device=job.device
+    )
+    rng = np.random.default_rng([job.seed, 0])
     returns = [_mean_return(collect_trajectories(recorder, None, steps, rng=rng))]
     recorder.pop_completed()  # the random episodes, already scored above
     for _ in range(budget.iterations):
