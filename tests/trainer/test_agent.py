@@ -9,6 +9,7 @@ import gymnasium as gym
 import pytest
 import yaml
 from stable_baselines3 import PPO, SAC
+from stable_baselines3.common.base_class import BaseAlgorithm
 
 from trainer.agent import agent_class, agent_settings, make_agent
 from trainer.envs.ref import EnvRef
@@ -73,7 +74,7 @@ def test_make_agent_builds_the_right_algorithm() -> None:
     assert isinstance(pendulum, SAC) and pendulum.buffer_size == 100
 
 
-def _learning_rate(agent: PPO) -> float:
+def _learning_rate(agent: BaseAlgorithm) -> float:
     return float(agent.policy.optimizer.param_groups[0]["lr"])
 
 
