@@ -5,7 +5,10 @@ horizon with absorbing early ends, RL Zoo hyperparameters), both arms run side b
 process for each seed under the same budget:
 
 - LEOPARD: Algorithm 1 with the synthetic oracle's preferences only (the paper's
-  Bernoulli(sigmoid(R_a - R_b)) teacher on the true reward), no demonstrations;
+  Bernoulli(sigmoid(R_a - R_b)) teacher on the true reward, except that it answers "equal" when
+  both fragments are worth exactly the same, as a person would with the page's Equal button,
+  where the paper's teacher flips a coin; ``--coin-flip-ties`` gives the paper's teacher), no
+  demonstrations;
 - true reward: the same agent trained on the env's reward for the same steps.
 
 "Final true return" is the mean true return of the episodes of the last phase (as the bench
@@ -16,9 +19,9 @@ Pendulum's returns are negative, the ratio normalised by the random policy of th
 Budget (small, documented; flags change it): 4 iterations; Pendulum-v1 20,000 rollout steps
 (RL Zoo's SAC budget), CartPole-v1 100,000 (RL Zoo's PPO budget), 32 queries per iteration,
 fragments of 32 steps; 4 seeds. Run: ``python benchmarks/bench_any_env.py [--seeds 4]
-[--first-seed 0] [--envs Pendulum-v1,CartPole-v1] [--steps-scale 1.0]``. Seeds run one after
-another, each printed when done; on a loaded machine, processes of ``--seeds 1 --first-seed N``
-finish sooner.
+[--first-seed 0] [--envs Pendulum-v1,CartPole-v1] [--steps-scale 1.0] [--coin-flip-ties]``.
+Seeds run one after another, each printed when done; on a loaded machine, processes of
+``--seeds 1 --first-seed N`` finish sooner.
 """
 
 from __future__ import annotations
@@ -33,6 +36,7 @@ import numpy as np
 import torch
 
 from oracle.synthetic import SyntheticFeedback
+from oracle.teacher import Teacher
 from trainer.agent import agent_settings, make_agent
 from trainer.config import LoopConfig
 from trainer.envs.ref import EnvRef
@@ -56,9 +60,9 @@ def mean_return(trajectories: list[Trajectory]) -> float:
     return float(np.mean([t.true_return for t in trajectories])) if trajectories else float("nan")
 
 
-def leopard_arm(env: EnvRef, config: LoopConfig) -> tuple[float, float]:
+def leopard_arm(env: EnvRef, config: LoopConfig, teacher: Teacher) -> tuple[float, float]:
     """(random rollouts' mean, last iteration's mean) true return of LEOPARD from preferences."""
-    source = SyntheticFeedback(rng=np.random.default_rng([config.seed, 1]))
+    source = SyntheticFeedback(rng=np.random.default_rng([config.seed, 1]), teacher=teacher)
     loop = LeopardLoop(
         config, source, build_loop_parts(env, config), rng=np.random.default_rng([config.seed, 0])
     )
@@ -89,7 +93,9 @@ def true_reward_arm(env: EnvRef, config: LoopConfig) -> float:
     return mean_return(last)
 
 
-def run_seed(env: EnvRef, seed: int, *, iterations: int, rollout_steps: int) -> Arms:
+def run_seed(
+    env: EnvRef, seed: int, *, iterations: int, rollout_steps: int, teacher: Teacher
+) -> Arms:
     torch.manual_seed(seed)
     config = LoopConfig(
         seed=seed,
@@ -106,7 +112,7 @@ def run_seed(env: EnvRef, seed: int, *, iterations: int, rollout_steps: int) -> 
             f"{env.id}: {config.steps_per_iteration} steps per phase complete no episode of "
             f"{env.horizon} steps in each of {n_envs} envs; raise --steps-scale"
         )
-    random_return, leopard = leopard_arm(env, config)
+    random_return, leopard = leopard_arm(env, config, teacher)
     return Arms(random_return, leopard, true_reward_arm(env, config))
 
 
@@ -119,9 +125,14 @@ def main() -> None:
     )
     parser.add_argument("--iterations", type=int, default=4)
     parser.add_argument("--steps-scale", type=float, default=1.0, help="scale every budget")
+    parser.add_argument(
+        "--coin-flip-ties", action="store_true", help="the paper's teacher: a coin on exact ties"
+    )
     args = parser.parse_args()
+    teacher = Teacher(equal_ties=not args.coin_flip_ties)
     torch.set_num_threads(1)
-    print(f"load average at start: {os.getloadavg()[0]:.1f}")
+    ties = "a coin flip (the paper's)" if args.coin_flip_ties else "'equal'"
+    print(f"load average at start: {os.getloadavg()[0]:.1f}; exact ties answered {ties}")
     for env_id in args.envs.split(","):
         env = resolve_env(env_id)
         steps = int(BUDGETS[env_id] * args.steps_scale)
@@ -129,7 +140,11 @@ def main() -> None:
         seeds = range(args.first_seed, args.first_seed + args.seeds)
         arms = []
         for seed in seeds:
-            arms.append(run_seed(env, seed, iterations=args.iterations, rollout_steps=steps))
+            arms.append(
+                run_seed(
+                    env, seed, iterations=args.iterations, rollout_steps=steps, teacher=teacher
+                )
+            )
             a = arms[-1]
             print(
                 f"{env_id} seed {seed} ({time.monotonic() - started:.0f} s): random "

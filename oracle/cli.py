@@ -35,6 +35,11 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     teacher.add_argument("--beta", type=float, default=1.0, help="rationality (inf: always right)")
     teacher.add_argument("--mistake-prob", type=float, default=0.0)
     teacher.add_argument("--equal-threshold", type=float, default=0.0)
+    teacher.add_argument(
+        "--equal-ties",
+        action="store_true",
+        help="answer 'equal' when both fragments are worth exactly the same (the paper: a coin)",
+    )
     teacher.add_argument("--skip-threshold", type=float, default=None)
     oracle.set_defaults(handler=_run_oracle)
 
@@ -68,6 +73,7 @@ def _run_oracle(args: argparse.Namespace) -> int:
         beta=args.beta,
         mistake_prob=args.mistake_prob,
         equal_threshold=args.equal_threshold,
+        equal_ties=args.equal_ties,
         skip_threshold=args.skip_threshold,
     )
     signal.signal(signal.SIGTERM, _stop_on_sigterm)

@@ -8,7 +8,10 @@ For returns ``R_a``, ``R_b`` the answer is decided in this order:
 
 1. ``"skip"`` if ``skip_threshold`` is set and both ``R_a`` and ``R_b`` are below it (neither
    fragment shows anything worth judging);
-2. ``"equal"`` if ``|R_a - R_b| < equal_threshold`` (too close to tell apart);
+2. ``"equal"`` if ``|R_a - R_b| < equal_threshold`` (too close to tell apart), or, with
+   ``equal_ties``, if ``R_a == R_b`` exactly (the page's Equal button, where the paper's oracle
+   flips a coin: on CartPole-v1, where both fragments often stay up for all their steps, those
+   coin flips were 15-31% of the answers, and the reward model learnt them as differences);
 3. otherwise ``"a"`` with probability ``p = sigmoid(beta * (R_a - R_b))`` and ``"b"`` otherwise,
    and then the answer is flipped with probability ``mistake_prob``, so
    ``P("a") = (1 - mistake_prob) * p + mistake_prob * (1 - p)``.
@@ -48,6 +51,8 @@ class Teacher:
         mistake_prob: probability of flipping a strict answer after it is drawn. Paper: 0.
         equal_threshold: answer ``"equal"`` when ``|R_a - R_b|`` is strictly below this.
             Paper: 0 (never).
+        equal_ties: answer ``"equal"`` when the returns are exactly equal. Paper: False (a
+            coin flip).
         skip_threshold: answer ``"skip"`` when both returns are strictly below this; ``None``
             never skips. Paper: ``None``.
     """
@@ -55,6 +60,7 @@ class Teacher:
     beta: float = 1.0
     mistake_prob: float = 0.0
     equal_threshold: float = 0.0
+    equal_ties: bool = False
     skip_threshold: float | None = None
 
     def __post_init__(self) -> None:
@@ -81,7 +87,9 @@ class Teacher:
         skip = self.skip_threshold
         if skip is not None and return_a < skip and return_b < skip:
             answer["skip"] = 1.0
-        elif abs(return_a - return_b) < self.equal_threshold:
+        elif abs(return_a - return_b) < self.equal_threshold or (
+            self.equal_ties and return_a == return_b
+        ):
             answer["equal"] = 1.0
         else:
             p = preference_probability(self.beta, return_a, return_b)

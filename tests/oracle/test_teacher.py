@@ -75,6 +75,15 @@ def test_close_returns_are_called_equal() -> None:
     assert_rate(beyond["a"], 0.7 * p + 0.3 * (1 - p))
 
 
+def test_exact_ties_are_called_equal_when_asked() -> None:
+    teacher = Teacher(equal_ties=True, mistake_prob=0.3)
+    assert rates(teacher, 32.0, 32.0)["equal"] == DRAWS
+    near = rates(teacher, 32.0, 31.0)  # one step apart is no tie
+    assert near["equal"] == 0
+    p = sigmoid(1.0)
+    assert_rate(near["a"], 0.7 * p + 0.3 * (1 - p))
+
+
 def test_queries_where_both_fragments_are_poor_are_skipped() -> None:
     teacher = Teacher(skip_threshold=-5.0, equal_threshold=1.0)
     assert rates(teacher, -6.0, -20.0)["skip"] == DRAWS
