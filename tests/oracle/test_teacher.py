@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
+from typing import Any
 
 import numpy as np
 import pytest
@@ -115,7 +116,7 @@ def test_probabilities_form_a_distribution(a: float, b: float, beta: float, mist
         ({"skip_threshold": math.inf}, "skip_threshold"),
     ],
 )
-def test_bad_settings_are_rejected_by_name(kwargs: dict[str, float], message: str) -> None:
+def test_bad_settings_are_rejected_by_name(kwargs: dict[str, Any], message: str) -> None:
     with pytest.raises(ValueError, match=message):
         Teacher(**kwargs)
 
