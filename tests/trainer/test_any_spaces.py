@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from stable_baselines3 import PPO
 
 from server.arrays import validate_trajectory
 from trainer.config import LoopConfig
@@ -105,7 +106,7 @@ def test_the_reward_model_learns_a_reward_that_depends_on_these_spaces(spec: str
 def test_ppo_trains_on_multi_discrete_and_multi_binary_actions(spec: str) -> None:
     parts = build_loop_parts(resolved(spec), LoopConfig(n_envs=2, rollout_steps=100, iterations=1))
     try:
-        assert type(parts.agent).__name__ == "PPO"
+        assert isinstance(parts.agent, PPO)
         parts.agent.learn(total_timesteps=256)
         assert parts.agent.num_timesteps >= 256
         assert len(parts.recorder.pop_completed()) >= 256 // HORIZON - 2
