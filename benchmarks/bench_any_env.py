@@ -81,8 +81,7 @@ def true_reward_arm(env: EnvRef, config: LoopConfig) -> float:
         seeded_vec_env(env, n_envs, config.seed, early_end=config.early_end)
     )
     steps = config.steps_per_iteration
-    planned = config.iterations * steps
-    agent = make_agent(env.id, recorder, seed=config.seed, planned_timesteps=planned)
+    agent = make_agent(env.id, recorder, seed=config.seed, planned_timesteps=config.agent_timesteps)
     collect_trajectories(recorder, None, steps, rng=np.random.default_rng([config.seed, 0]))
     recorder.pop_completed()
     last: list[Trajectory] = []

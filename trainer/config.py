@@ -184,6 +184,11 @@ class LoopConfig(StrictConfig):
         """Rollout steps per phase: ``floor(n_rollout-steps / (n_iters + 1))``."""
         return self.rollout_steps // (self.iterations + 1)
 
+    @property
+    def agent_timesteps(self) -> int:
+        """The agent's steps over all its phases (the random first phase is not its)."""
+        return self.iterations * self.steps_per_iteration
+
 
 # -- reading configurations ----------------------------------------------------------------
 

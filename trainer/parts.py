@@ -111,7 +111,7 @@ def build_loop_parts(env: EnvRef, config: LoopConfig) -> LoopParts:
         env.id,
         venv,
         seed=config.seed,
-        planned_timesteps=config.iterations * config.steps_per_iteration,
+        planned_timesteps=config.agent_timesteps,
         device=config.device,
         **config.agent,
     )

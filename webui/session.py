@@ -75,7 +75,6 @@ class Session:
         self._closed = threading.Event()
         self._wake = threading.Event()
         self._sign_in_lock = threading.Lock()
-        self._signed_out = False
         gui = client.gui
         self.gui_error = gui.add_markdown("", visible=False, order=-100)
         self.gui_token = gui.add_text("Token", initial_value="", visible=False, order=-99)
@@ -108,7 +107,6 @@ class Session:
         self._ask_signed_out()
 
     def _ask_signed_out(self) -> None:
-        self._signed_out = True
         self.gui_error.content = SIGNED_OUT
         self.gui_error.visible = True
         self.gui_token.visible = True
@@ -118,7 +116,7 @@ class Session:
         """Show a view's ``error`` as one plain sentence (and the token form when the token is at
         fault). Signed out, it is dropped: a request the sign-out cut off fails late, and its
         sentence would replace the sign-in prompt."""
-        if not self._signed_out:
+        if self.api is not None:  # views exist only once signed in
             self._show(error)
 
     def _show(self, error: BaseException) -> None:
@@ -183,7 +181,6 @@ class Session:
             return False
         self.client.local_storage.set_item(TOKEN_KEY, token)
         self.labeller, self.role = me.name, me.role
-        self._signed_out = False
         first, earlier, self.api = self.api is None, self.api, api
         if earlier is not None:
             earlier.close()  # a revoked token was replaced from the form

@@ -89,6 +89,11 @@ class Budget(StrictConfig):
         """Algorithm 1's ``floor(n_rollout_steps / (n_iters + 1))``."""
         return self.rollout_steps // (self.iterations + 1)
 
+    @property
+    def agent_timesteps(self) -> int:
+        """The agent's steps over all its phases (the random first phase is not its)."""
+        return self.iterations * self.steps_per_iteration
+
 
 class Preset(StrictConfig):
     """A named budget for one env and how many seeds to run it with.

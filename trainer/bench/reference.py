@@ -39,9 +39,8 @@ def run_true_reward_job(job: Job) -> dict[str, Any]:
     venv = seeded_vec_env(env, n_envs, job.seed, early_end="tail_reward")
     recorder = RecordTrajectories(venv)
     steps = budget.steps_per_iteration
-    planned = budget.iterations * steps
     agent = make_agent(
-        env.id, recorder, seed=job.seed, planned_timesteps=planned, device=job.device
+        env.id, recorder, seed=job.seed, planned_timesteps=budget.agent_timesteps, device=job.device
     )
     rng = np.random.default_rng([job.seed, 0])
     returns = [_mean_return(collect_trajectories(recorder, None, steps, rng=rng))]
