@@ -168,11 +168,20 @@ def generate_pool(
             futures = [executor.submit(train_in_worker, **job) for job in jobs]
             runs = [future.result() for future in futures]
     runs.sort(key=lambda run: run.score, reverse=True)
-    pool = interleave_latest_first(runs[: config.n_selected])
-    if config.return_range is not None:
-        low, high = config.return_range
-        pool = [t for t in pool if low <= t.true_return <= high]
-    return pool, runs
+    return select_pool(runs, config.n_selected, config.return_range), runs
+
+
+def select_pool(
+    runs: Sequence[AgentRun], n_selected: int, return_range: tuple[float, float] | None = None
+) -> list[Trajectory]:
+    """The best ``n_selected`` agents' episodes in the paper's order, keeping only those whose
+    true return lies in ``return_range`` when one is given (demonstrations of a set quality)."""
+    best = sorted(runs, key=lambda run: run.score, reverse=True)[:n_selected]
+    pool = interleave_latest_first(best)
+    if return_range is None:
+        return pool
+    low, high = return_range
+    return [t for t in pool if low <= t.true_return <= high]
 
 
 def _write_atomically(directory: Path, files: dict[str, bytes]) -> None:

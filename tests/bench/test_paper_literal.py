@@ -61,3 +61,21 @@ def test_the_paper_literal_goal_can_be_left_and_the_oracle_judges_it_so(tmp_path
     assert shaped[-2] < 5.0 and shaped[-1] == 5.0
     held_out = literal_jobs(tmp_path, "--seeds", "16", "--first-seed", "16")
     assert [j.seed for j in held_out] == list(range(16, 32))
+
+
+def test_the_imperfect_demos_preset_is_paper_literal_with_worse_positive_demonstrators(
+    tmp_path: Path,
+) -> None:
+    argv = ["bench", "--env", CLIFF, "--preset", "imperfect-demos", "--out", str(tmp_path)]
+    args = build_parser().parse_args([*argv, "--methods", "leopard-all"])
+    (job, *_) = sweep_jobs(args, tmp_path)
+    (literal, *_) = literal_jobs(tmp_path)
+    positive, literal_positive = demo_config(job, "positive"), demo_config(literal, "positive")
+    assert positive.return_range == (300.0, 900.0)
+    assert positive.training_steps < literal_positive.training_steps
+    assert positive.n_selected == literal_positive.n_selected == 4
+    assert demo_config(job, "negative") == demo_config(literal, "negative")
+    training = bench_reward_training(job.env_id, dict(job.reward_training_overrides))
+    assert (training.beta_demonstrations, training.beta_preferences) == (1.0, 1.0)
+    assert job.describe()["env_kwargs"] == {"absorbing_goal": False}
+    assert list(job.describe()["demonstrators"]["positive"]["return_range"]) == [300, 900]

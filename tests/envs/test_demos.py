@@ -18,6 +18,7 @@ from trainer.demos import (
     interleave_latest_first,
     make_demonstrations,
     rank_by_return,
+    select_pool,
 )
 from trainer.envs import array_spec
 from trainer.envs.cliff_walking import GOAL_CELL, trajectory_rewards
@@ -38,6 +39,17 @@ def test_episodes_interleave_latest_first_with_the_best_agent_first() -> None:
     ]
     order = [t.true_return for t in interleave_latest_first(runs)]
     assert order == [23, 33, 13, 22, 32, 12, 31, 11]
+
+
+def test_a_return_range_keeps_the_selected_agents_episodes_of_that_quality_in_order() -> None:
+    runs = [
+        AgentRun(seed=1, score=9.0, latest=(tagged(950), tagged(600), tagged(300))),
+        AgentRun(seed=2, score=8.0, latest=(tagged(299), tagged(450))),
+        AgentRun(seed=3, score=1.0, latest=(tagged(500),)),  # not among the best 2
+    ]
+    kept = [t.true_return for t in select_pool(runs, 2, (300.0, 900.0))]
+    assert kept == [600, 450, 300]
+    assert [t.true_return for t in select_pool(runs, 2)] == [950, 299, 600, 450, 300]
 
 
 def test_rankings_put_higher_returns_first_and_tie_equal_ones() -> None:

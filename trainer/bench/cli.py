@@ -56,7 +56,10 @@ def register(subparsers: Any) -> None:
     parser.add_argument(
         "--preset",
         default=None,
-        help="paper (default) | paper-literal | reduced | smoke | cpu; inferred for other envs",
+        help=(
+            "paper (default) | paper-literal | imperfect-demos | reduced | smoke | cpu; "
+            "inferred for other envs"
+        ),
     )
     parser.add_argument(
         "--demos",

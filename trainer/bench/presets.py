@@ -37,6 +37,13 @@ every demonstration is optimal), the paper's ``n_selected`` (4 positive, 8 negat
 agents (ours). They keep the env's tabular PPO demonstrator (ours, not the paper's): with the
 learner's MLP agent, the first attempt's 6 positive demonstrators all settled at -250 without
 ever reaching the goal, leaving nothing to demonstrate.
+
+``imperfect-demos`` (CliffWalking) is ``paper-literal`` with positive demonstrations well below
+optimal, as people's are: demonstrators trained for 80k steps instead of a run's 256k, whose
+latest 64 training episodes each still wander or fall, and of those only the episodes returning
+300 to 900 (optimal: about 1170). The 80k steps were chosen by training two such agents for 20k,
+40k and 80k steps and counting their latest episodes in that range (0, 0, and 6-9 of 64), before
+any bench job of this preset ran; the range is the issue's (ours).
 """
 
 from __future__ import annotations
@@ -166,6 +173,7 @@ def _build() -> dict[tuple[str, str], Preset]:
     )
     presets[cliff, "smoke"] = Preset(name="smoke", env_id=cliff, budget=smoke, seeds=2)
     presets[cliff, "paper-literal"] = _paper_literal_cliff_walking(presets[cliff, "paper"])
+    presets[cliff, "imperfect-demos"] = _imperfect_demos(presets[cliff, "paper-literal"])
     for env_id in ("leopard/HalfCheetah-v4", "leopard/Ant-v4"):
         presets[env_id, "cpu"] = _cpu(presets[env_id, "reduced"])
     return presets
@@ -202,6 +210,22 @@ def _paper_literal_cliff_walking(paper: Preset) -> Preset:
             },
         }
     )
+
+
+IMPERFECT_RETURNS = (300.0, 900.0)  # positive demonstrations' true returns (optimal ~1170)
+IMPERFECT_TRAINING_STEPS = 80_000  # demonstrators still wander or fall now and then
+
+
+def _imperfect_demos(literal: Preset) -> Preset:
+    positive = literal.demonstrators["positive"].model_copy(
+        update={
+            "training_steps": IMPERFECT_TRAINING_STEPS,
+            "keep_per_agent": 64,
+            "return_range": IMPERFECT_RETURNS,
+        }
+    )
+    demonstrators = literal.demonstrators | {"positive": positive}
+    return literal.model_copy(update={"name": "imperfect-demos", "demonstrators": demonstrators})
 
 
 PRESETS: dict[tuple[str, str], Preset] = _build()
