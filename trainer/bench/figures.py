@@ -123,7 +123,7 @@ def plot_group(
 
     ``reference`` (RL on the true reward) is drawn raw, as a grey dotted line without a band.
     """
-    fig, ax = plt.subplots(figsize=(6.0, 4.0), dpi=110)
+    fig, ax = plt.subplots(figsize=(6.0, 4.0), dpi=110, layout="constrained")
     if reference is not None:
         ax.plot(
             np.arange(len(reference.curve_mean)),
@@ -145,10 +145,10 @@ def plot_group(
     ax.set_xlabel("iteration")
     ax.set_ylabel("ground-truth return")
     ax.set_title(title, fontsize=10)
-    ax.legend(fontsize=8)
+    # Below the axes, never over the curves; the saved box grows to hold long labels whole.
+    fig.legend(fontsize=8, loc="outside lower center")
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path)
+    fig.savefig(path, bbox_inches="tight")
     plt.close(fig)
 
 
