@@ -208,6 +208,29 @@ def test_the_active_query_section_and_figure_need_an_active_query_method(tmp_pat
     assert [path for path in figures if "active_queries" in path.name]
 
 
+def test_the_outgrown_demos_figure_needs_the_remedy_and_names_each_feedback_mix(
+    tmp_path: Path,
+) -> None:
+    from trainer.bench.figures import plot_group, write_figures
+
+    plain = ["leopard-prefs-pos", "leopard-pos"]
+    run_jobs(make_jobs(ENV, plain, 1, BUDGET), tmp_path, job_fn=tiny_job, progress=False)
+    figures = write_figures(summarise(load_results(tmp_path)), tmp_path)
+    assert not [path for path in figures if "outgrown_demos" in path.name]
+    early = ["leopard-prefs-pos-early", "leopard-pos-early"]
+    run_jobs(make_jobs(ENV, early, 1, BUDGET), tmp_path, job_fn=tiny_job, progress=False)
+    summaries = summarise(load_results(tmp_path))
+    figures = write_figures(summaries, tmp_path)
+    assert [path.name for path in figures if "outgrown_demos" in path.name] == [
+        "CliffWalking-v0_outgrown_demos.png"
+    ]
+    by_method = {method: summary for (_, method), summary in summaries.items()}
+    labels = plot_group(
+        [*early, *plain], by_method, tmp_path / "check.png", title="t", pick_best=False
+    )
+    assert len(set(labels)) == 4  # the two remedies differ by their feedback in the legend
+
+
 def test_a_sweep_of_active_query_methods_alone_has_no_empty_baselines_heading(
     tmp_path: Path,
 ) -> None:

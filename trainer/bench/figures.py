@@ -17,7 +17,7 @@ matplotlib.use("Agg")  # files only; never a display
 import matplotlib.pyplot as plt
 import numpy as np
 
-from trainer.bench.methods import EPOCH_SETTINGS, METHODS
+from trainer.bench.methods import EPOCH_SETTINGS, METHODS, Method
 from trainer.bench.report import (
     ACTIVE_QUERY_METHODS,
     ACTIVE_STRATEGY_METHODS,
@@ -25,6 +25,13 @@ from trainer.bench.report import (
     REFERENCE_METHOD,
     Summary,
 )
+
+EARLY_METHODS = ("leopard-prefs-pos-early", "leopard-pos-early")
+# Groups drawn only when one of these methods ran (their other members come from every sweep).
+REQUIRED: Mapping[str, Sequence[str]] = {
+    "active_queries": ACTIVE_STRATEGY_METHODS,
+    "outgrown_demos": EARLY_METHODS,
+}
 
 SMOOTHING = 1  # half-width, in iterations, of the centred moving average
 
@@ -54,6 +61,12 @@ GROUPS: tuple[tuple[str, str, tuple[str, ...], bool], ...] = (
     ),
     ("mix", "LEOPARD with each feedback mix", MIX_METHODS, False),
     ("active_queries", "Query selection with a reward-model ensemble", ACTIVE_QUERY_METHODS, False),
+    (
+        "outgrown_demos",
+        "Demos the agent outscores: the paper's order vs demos above early agents",
+        (*EARLY_METHODS, *(name.removesuffix("-early") for name in EARLY_METHODS)),
+        False,
+    ),
     ("prefs", "Preferences only: LEOPARD vs RLHF", ("leopard-prefs", "rlhf"), False),
     (
         "deepirl_rlhf_epochs",
@@ -99,8 +112,18 @@ def best_per_label(names: Sequence[str], summaries: Mapping[str, Summary]) -> li
     return list(best.values())
 
 
+def _mix_label(method: Method) -> str:
+    """The label of the plain LEOPARD method with the same feedback mix (its Table 3 row; the
+    registry lists the plain methods first)."""
+    plain = next(m for m in METHODS.values() if m.loss == "leopard" and m.mix == method.mix)
+    return plain.label.lower()
+
+
 def _legend(name: str, pick_best: bool) -> str:
     method = METHODS[name]
+    if method.loss == "leopard" and method.label.startswith("LEOPARD"):
+        # A variant named after LEOPARD itself: say which feedback it ran on too.
+        return method.label if pick_best else f"{method.label}: {_mix_label(method)}"
     if method.loss == "leopard":
         return f"LEOPARD ({method.label.lower()})" if not pick_best else "LEOPARD"
     if method.epochs is None:
@@ -118,10 +141,13 @@ def plot_group(
     title: str,
     pick_best: bool = False,
     reference: Summary | None = None,
-) -> None:
+) -> list[str]:
     """Draw one figure of several methods' per-iteration curves and save it as a PNG.
 
     ``reference`` (RL on the true reward) is drawn raw, as a grey dotted line without a band.
+
+    Returns:
+        The legend's labels, in order.
     """
     fig, ax = plt.subplots(figsize=(6.0, 4.0), dpi=110, layout="constrained")
     if reference is not None:
@@ -149,7 +175,9 @@ def plot_group(
     fig.legend(fontsize=8, loc="outside lower center")
     ax.grid(alpha=0.3)
     fig.savefig(path, bbox_inches="tight")
+    labels = [text.get_text() for text in fig.legends[0].get_texts()]
     plt.close(fig)
+    return labels
 
 
 def write_figures(summaries: Mapping[tuple[str, str], Summary], out_dir: Path) -> list[Path]:
@@ -161,9 +189,7 @@ def write_figures(summaries: Mapping[tuple[str, str], Summary], out_dir: Path) -
         for stem, title, candidates, pick_best in GROUPS:
             present = [m for m in candidates if m in by_method]
             names = best_per_label(present, by_method) if pick_best else present
-            if not names or (
-                stem == "active_queries" and not set(names) & set(ACTIVE_STRATEGY_METHODS)
-            ):
+            if not names or (stem in REQUIRED and not set(names) & set(REQUIRED[stem])):
                 continue
             path = out_dir / f"{env_name}_{stem}.png"
             plot_group(
