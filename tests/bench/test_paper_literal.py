@@ -19,8 +19,8 @@ from trainer.envs.defaults import env_defaults
 from trainer.types import Trajectory
 
 
-def literal_jobs(tmp_path: Path, *extra: str) -> list[Job]:
-    argv = ["bench", "--env", CLIFF, "--preset", "paper-literal", "--out", str(tmp_path)]
+def literal_jobs(tmp_path: Path, *extra: str, preset: str = "paper-literal") -> list[Job]:
+    argv = ["bench", "--env", CLIFF, "--preset", preset, "--out", str(tmp_path)]
     args = build_parser().parse_args([*argv, "--methods", "leopard-all", *extra])
     return sweep_jobs(args, tmp_path)
 
@@ -66,9 +66,7 @@ def test_the_paper_literal_goal_can_be_left_and_the_oracle_judges_it_so(tmp_path
 def test_the_imperfect_demos_preset_is_paper_literal_with_worse_positive_demonstrators(
     tmp_path: Path,
 ) -> None:
-    argv = ["bench", "--env", CLIFF, "--preset", "imperfect-demos", "--out", str(tmp_path)]
-    args = build_parser().parse_args([*argv, "--methods", "leopard-all"])
-    (job, *_) = sweep_jobs(args, tmp_path)
+    (job, *_) = literal_jobs(tmp_path, preset="imperfect-demos")
     (literal, *_) = literal_jobs(tmp_path)
     positive, literal_positive = demo_config(job, "positive"), demo_config(literal, "positive")
     assert positive.return_range == (300.0, 900.0)
