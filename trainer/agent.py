@@ -22,6 +22,7 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.vec_env import VecEnv
 
+from trainer.replay import LearntRewardReplayBuffer
 from trainer.zoo import Algorithm, default_algorithm, zoo_entry
 
 
@@ -119,7 +120,11 @@ def make_agent(
     policy = settings.policy
     if policy == "MlpPolicy" and _large_image(venv.observation_space):
         policy = "CnnPolicy"
-    agent = _ALGORITHMS[settings.algorithm](policy, venv, seed=seed, **kwargs)
+    algorithm = _ALGORITHMS[settings.algorithm]
+    if issubclass(algorithm, OffPolicyAlgorithm):
+        # Its stored rewards are relabelled after each reward-model update (`trainer.replay`).
+        kwargs.setdefault("replay_buffer_class", LearntRewardReplayBuffer)
+    agent = algorithm(policy, venv, seed=seed, **kwargs)
     agent.planned_timesteps = planned_timesteps  # type: ignore[attr-defined]  # saved with it
     return agent
 

@@ -25,8 +25,10 @@ import numpy as np
 import torch
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from torch.utils.hooks import RemovableHandle
 
+from trainer.agent import agent_discount
 from trainer.config import LoopConfig, RewardTrainingConfig
 from trainer.dataset import FeedbackDataset
 from trainer.interrupt import StopRequested
@@ -34,6 +36,7 @@ from trainer.leopard_loss import LeopardLoss, LossFactory
 from trainer.loop_state import AgentPhase, LoopState
 from trainer.parts import LoopParts
 from trainer.query_selection import Pair, QuerySelection, score_pairs, select_queries
+from trainer.replay import relabel
 from trainer.reward_net import RewardNet
 from trainer.reward_training import RewardTrainingResult, train_reward_model
 from trainer.rollout import collect_trajectories
@@ -314,6 +317,8 @@ class LeopardLoop:
     def _train_agent(self, phase: AgentPhase) -> None:
         """TrainAgent up to the phase's target step count, or until ``stop``."""
         agent = self.parts.agent
+        if isinstance(agent, OffPolicyAlgorithm):  # its stored rewards are the old model's
+            relabel(agent, self.parts.reward_model, agent_discount(agent))
         remaining = phase.target_timesteps - agent.num_timesteps
         if remaining > 0:
             stopper = StopOnEvent(self.stop)

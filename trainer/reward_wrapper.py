@@ -85,12 +85,27 @@ class LearntRewardVecEnv(VecEnvWrapper):
             return tails
         if self.discount is None:
             raise RuntimeError("an episode skipped its absorbed tail; set the agent's discount")
-        final = torch.as_tensor(reached[ended])
-        actions = torch.as_tensor(np.stack([infos[i]["absorbing_action"] for i in ended]))
-        absorbed_reward = self.reward_model(final, actions, final).cpu().numpy()
+        actions = np.stack([infos[i]["absorbing_action"] for i in ended])
         steps = np.array([infos[i]["absorbed_steps"] for i in ended])
-        tails[ended] = absorbed_reward * tail_weight(steps, self.discount)
+        tails[ended] = absorbed_tails(
+            self.reward_model, reached[ended], actions, steps, self.discount
+        )
         return tails
+
+
+def absorbed_tails(
+    reward_model: RewardNet,
+    final: np.ndarray,
+    absorbing_actions: np.ndarray,
+    steps: np.ndarray,
+    discount: float,
+) -> np.ndarray:
+    """For episodes that ended early in the observations ``final`` with ``steps`` absorbed
+    steps skipped, what those steps would have earned, discounted (module docstring)."""
+    with torch.no_grad():
+        final_obs = torch.as_tensor(final)
+        absorbed_reward = reward_model(final_obs, torch.as_tensor(absorbing_actions), final_obs)
+    return absorbed_reward.cpu().numpy() * tail_weight(steps, discount)
 
 
 def tail_weight(steps: np.ndarray, discount: float) -> np.ndarray:
