@@ -1,0 +1,147 @@
+"""How well a bench job's first reward model tracks the true reward (issue 21, MuJoCo).
+
+Runs a `leopard bench` job's first iteration up to its reward model (the random rollouts, the
+first preferences, the demonstrations, TrainRewardModel; `trainer.bench.job.run_job_with`'s
+steps) and prints:
+
+- ``steps``: the reward model's training steps and why it stopped;
+- ``step r``: Pearson r of learnt against true per-step rewards over the random rollouts'
+  transitions (what the agent is trained on);
+- ``return r``: Pearson r of learnt against true returns over the rollouts and the
+  demonstrations (what the orderings constrain), with both returns listed.
+
+A model can order whole trajectories right (high ``return r``) from features that say nothing
+about which step is better (``step r`` near 0); the agent then gets no usable signal.
+``--reward-training KEY=VALUE`` tries another setting (not a default). Example::
+
+    PYTHONPATH=$PWD .venv/bin/python benchmarks/diagnose_reward_fit.py \\
+        --method leopard-prefs-pos --seed 0 --demos docs/results/halfcheetah/demos
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import torch
+
+from oracle.ground_truth import preference_rewards_for
+from oracle.synthetic import SyntheticFeedback
+from trainer.bench.job import generated_demonstrations, keep_first, loop_config, reward_trainer
+from trainer.bench.methods import get_method
+from trainer.bench.presets import bench_reward_training, get_preset
+from trainer.bench.runner import Job
+from trainer.loop import LeopardLoop
+from trainer.parts import build_loop_parts
+from trainer.reward_net import RewardNet
+from trainer.reward_training import RewardTrainingResult
+from trainer.types import Trajectory
+
+
+class _FirstRewardModel(Exception):
+    """Ends the run once the first reward model is trained."""
+
+
+def _learnt_rewards(model: RewardNet, trajectory: Trajectory) -> np.ndarray:
+    observations = torch.as_tensor(trajectory.observations)
+    with torch.no_grad():
+        rewards = model(observations[:-1], torch.as_tensor(trajectory.actions), observations[1:])
+    return rewards.cpu().numpy()
+
+
+def _true_rewards(trajectory: Trajectory) -> np.ndarray:
+    if trajectory.rewards is None:
+        raise ValueError("a trajectory without true rewards cannot be compared")
+    return trajectory.rewards
+
+
+def _pearson(a: Sequence[float] | np.ndarray, b: Sequence[float] | np.ndarray) -> float:
+    return float(np.corrcoef(np.asarray(a, float), np.asarray(b, float))[0, 1])
+
+
+def _overrides(pairs: list[str]) -> dict[str, Any]:
+    values: dict[str, Any] = {}
+    for pair in pairs:
+        key, _, text = pair.partition("=")
+        values[key] = float(text) if "." in text else int(text)
+    return values
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--env", default="leopard/HalfCheetah-v4")
+    parser.add_argument("--preset", default="cpu")
+    parser.add_argument("--method", default="leopard-prefs-pos")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--demos", required=True, help="the sweep's demonstration cache")
+    parser.add_argument("--reward-training", action="append", default=[], metavar="KEY=VALUE")
+    args = parser.parse_args()
+
+    preset = get_preset(args.env, args.preset)
+    overrides = _overrides(args.reward_training)
+    job = Job(
+        args.env,
+        args.method,
+        args.seed,
+        preset.budget,
+        demos_dir=args.demos,
+        demonstrators=tuple((k, v.model_dump()) for k, v in preset.demonstrators.items()),
+        reward_training_overrides=tuple(overrides.items()),
+    )
+    torch.set_num_threads(1)
+    torch.manual_seed(job.seed)
+    method = get_method(job.method)
+    amounts = method.amounts(max_prefs=job.budget.max_prefs, max_demos=job.budget.max_demos)
+    training_config = bench_reward_training(job.env_id, overrides | dict(method.reward_training))
+    config = loop_config(job, amounts, training_config)
+    demos = keep_first(generated_demonstrations(job, amounts), amounts)
+    source = SyntheticFeedback(
+        rng=np.random.default_rng([job.seed, 1]),
+        demonstrations=demos,
+        step_rewards=preference_rewards_for(job.env),
+    )
+    train = reward_trainer(method, iterations=job.budget.iterations, config=training_config)
+    results: list[RewardTrainingResult] = []
+
+    def recording_trainer(*args: Any, **kwargs: Any) -> RewardTrainingResult:
+        results.append(train(*args, **kwargs))
+        return results[-1]
+
+    def stop_after_the_reward_model(event: str, _loop: LeopardLoop) -> None:
+        if event == "reward_model":
+            raise _FirstRewardModel
+
+    parts = build_loop_parts(job.env, config)
+    loop = LeopardLoop(
+        config,
+        source,
+        parts,
+        rng=np.random.default_rng([job.seed, 0]),
+        reward_trainer=recording_trainer,
+        callback=stop_after_the_reward_model,
+    )
+    loop.start()
+    with contextlib.suppress(_FirstRewardModel):
+        loop.iterate()
+    parts.close()
+
+    (result,) = results
+    rollouts, model = loop.pool, parts.reward_model
+    learnt = np.concatenate([_learnt_rewards(model, t) for t in rollouts])
+    true = np.concatenate([_true_rewards(t) for t in rollouts])
+    trajectories = [*rollouts, *demos.positives, *demos.negatives]
+    true_returns = [float(_true_rewards(t).sum()) for t in trajectories]
+    learnt_returns = [float(_learnt_rewards(model, t).sum()) for t in trajectories]
+    print(f"{job.method} seed {job.seed} {dict(overrides)}")
+    print(f"steps {result.steps} ({result.stop_reason})")
+    print(f"step r {_pearson(learnt, true):.3f} over {len(true)} random-rollout transitions")
+    print(f"return r {_pearson(learnt_returns, true_returns):.3f}")
+    print("true returns  ", " ".join(f"{x:.0f}" for x in true_returns))
+    print("learnt returns", " ".join(f"{x:.1f}" for x in learnt_returns))
+
+
+if __name__ == "__main__":
+    main()
