@@ -1,8 +1,8 @@
 """Why a CliffWalking preferences-only run ends at -250: one bench job, instrumented (issue 22).
 
-Runs the same job `leopard bench` runs (`trainer.bench.job.run_job_with`'s steps, rebuilt here
-so the loop can be a recording subclass; the shipped code is not changed) and prints one row
-per iteration:
+Runs the same job `leopard bench` runs (`trainer.bench.job.job_loop`, with recording
+subclasses of the loop and the oracle; the shipped code is not changed) and prints one row per
+iteration:
 
 - ``roll goal/fall``: of the rollouts the queries are drawn from (the previous phase: random
   rollouts for iteration 1), the fraction of episodes that reach the goal / fall off the cliff
@@ -33,23 +33,21 @@ not defaults). Example::
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch
 
-from oracle.ground_truth import preference_rewards_for
 from oracle.synthetic import SyntheticFeedback
-from trainer.bench.job import keep_first, loop_config, reward_trainer
-from trainer.bench.methods import get_method
-from trainer.bench.presets import bench_reward_training, get_preset
+from trainer.bench.job import job_loop, job_setup, seed_job
+from trainer.bench.presets import get_preset
 from trainer.bench.runner import Job
 from trainer.envs.cliff_walking import GOAL_CELL, N_COLS, N_ROWS, START_CELL, transition
 from trainer.fragments import sample_fragment_pairs
 from trainer.loop import LeopardLoop
-from trainer.parts import build_loop_parts
 from trainer.query_selection import (
     SCORED,
     Pair,
@@ -269,7 +267,7 @@ def greedy_episode(loop: LeopardLoop, horizon: int) -> dict[str, Any]:
 
 
 def diagnose(method: str, seed: int, *, goal_pairs: int = 0, **settings: Any) -> dict[str, Any]:
-    """One job of the paper preset, as `run_job_with` runs it, with the rows above."""
+    """One job of the paper preset, as `leopard bench` runs it, with the rows above."""
     preset = get_preset(ENV_ID, "paper")
     job = Job(
         ENV_ID,
@@ -279,29 +277,15 @@ def diagnose(method: str, seed: int, *, goal_pairs: int = 0, **settings: Any) ->
         reward_training_overrides=tuple(preset.reward_training.items()),
         env_kwargs=tuple(preset.env_kwargs.items()),
     )
-    torch.set_num_threads(1)
-    torch.manual_seed(job.seed)
-    spec = get_method(method)
-    amounts = spec.amounts(max_prefs=job.budget.max_prefs, max_demos=job.budget.max_demos)
-    if amounts.n_pos_demos or amounts.n_neg_demos:
+    seed_job(job)
+    setup = job_setup(job)
+    if setup.amounts.n_pos_demos or setup.amounts.n_neg_demos:
         raise SystemExit(f"{method} uses demonstrations; this diagnosis is for preferences only")
-    training = bench_reward_training(ENV_ID, dict(job.reward_training_overrides))
-    config = loop_config(job, amounts, training)
     if settings:
-        config = config.model_copy(update=settings)
-    source = RecordingFeedback(
-        rng=np.random.default_rng([job.seed, 1]),
-        demonstrations=keep_first(DemonstrationSet(), amounts),
-        step_rewards=preference_rewards_for(job.env),
-    )
-    source.goal_pairs, source.fragment_length = goal_pairs, config.fragment_length
-    loop = DiagnosedLoop(
-        config,
-        source,
-        build_loop_parts(job.env, config),
-        rng=np.random.default_rng([job.seed, 0]),
-        reward_trainer=reward_trainer(spec, iterations=job.budget.iterations, config=training),
-    )
+        setup = dataclasses.replace(setup, config=setup.config.model_copy(update=settings))
+    loop = job_loop(job, setup, DemonstrationSet(), DiagnosedLoop, source_type=RecordingFeedback)
+    source = cast(RecordingFeedback, loop.source)
+    source.goal_pairs, source.fragment_length = goal_pairs, setup.config.fragment_length
     loop.start()
     returns = [float(np.mean([t.true_return for t in loop.new_trajectories]))]
     for _ in range(job.budget.iterations):

@@ -1,8 +1,8 @@
 """How well a bench job's first reward model tracks the true reward (issue 21, MuJoCo).
 
 Runs a `leopard bench` job's first iteration up to its reward model (the random rollouts, the
-first preferences, the demonstrations, TrainRewardModel; `trainer.bench.job.run_job_with`'s
-steps) and prints:
+first preferences, the demonstrations, TrainRewardModel; `trainer.bench.job.job_loop`, as
+`leopard bench` builds it) and prints:
 
 - ``steps``: the reward model's training steps and why it stopped;
 - ``step r``: Pearson r of learnt against true per-step rewards over the random rollouts'
@@ -28,14 +28,10 @@ from typing import Any
 import numpy as np
 import torch
 
-from oracle.ground_truth import preference_rewards_for
-from oracle.synthetic import SyntheticFeedback
-from trainer.bench.job import generated_demonstrations, keep_first, loop_config, reward_trainer
-from trainer.bench.methods import get_method
-from trainer.bench.presets import bench_reward_training, get_preset
+from trainer.bench.job import generated_demonstrations, job_loop, job_setup, keep_first, seed_job
+from trainer.bench.presets import get_preset
 from trainer.bench.runner import Job
 from trainer.loop import LeopardLoop
-from trainer.parts import build_loop_parts
 from trainer.reward_net import RewardNet
 from trainer.reward_training import RewardTrainingResult
 from trainer.types import Trajectory
@@ -91,19 +87,11 @@ def main() -> None:
         demonstrators=tuple((k, v.model_dump()) for k, v in preset.demonstrators.items()),
         reward_training_overrides=tuple(overrides.items()),
     )
-    torch.set_num_threads(1)
-    torch.manual_seed(job.seed)
-    method = get_method(job.method)
-    amounts = method.amounts(max_prefs=job.budget.max_prefs, max_demos=job.budget.max_demos)
-    training_config = bench_reward_training(job.env_id, overrides | dict(method.reward_training))
-    config = loop_config(job, amounts, training_config)
-    demos = keep_first(generated_demonstrations(job, amounts), amounts)
-    source = SyntheticFeedback(
-        rng=np.random.default_rng([job.seed, 1]),
-        demonstrations=demos,
-        step_rewards=preference_rewards_for(job.env),
-    )
-    train = reward_trainer(method, iterations=job.budget.iterations, config=training_config)
+    seed_job(job)
+    setup = job_setup(job)
+    demos = generated_demonstrations(job, setup.amounts)
+    loop = job_loop(job, setup, demos, LeopardLoop)
+    train = loop.reward_trainer
     results: list[RewardTrainingResult] = []
 
     def recording_trainer(*args: Any, **kwargs: Any) -> RewardTrainingResult:
@@ -114,25 +102,18 @@ def main() -> None:
         if event == "reward_model":
             raise _FirstRewardModel
 
-    parts = build_loop_parts(job.env, config)
-    loop = LeopardLoop(
-        config,
-        source,
-        parts,
-        rng=np.random.default_rng([job.seed, 0]),
-        reward_trainer=recording_trainer,
-        callback=stop_after_the_reward_model,
-    )
+    loop.reward_trainer, loop.callback = recording_trainer, stop_after_the_reward_model
     loop.start()
     with contextlib.suppress(_FirstRewardModel):
         loop.iterate()
-    parts.close()
+    loop.parts.close()
 
     (result,) = results
-    rollouts, model = loop.pool, parts.reward_model
+    rollouts, model = loop.pool, loop.parts.reward_model
     learnt = np.concatenate([_learnt_rewards(model, t) for t in rollouts])
     true = np.concatenate([_true_rewards(t) for t in rollouts])
-    trajectories = [*rollouts, *demos.positives, *demos.negatives]
+    used = keep_first(demos, setup.amounts)
+    trajectories = [*rollouts, *used.positives, *used.negatives]
     true_returns = [float(_true_rewards(t).sum()) for t in trajectories]
     learnt_returns = [float(_learnt_rewards(model, t).sum()) for t in trajectories]
     print(f"{job.method} seed {job.seed} {dict(overrides)}")

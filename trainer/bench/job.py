@@ -13,7 +13,7 @@ import dataclasses
 import threading
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 import torch
@@ -152,6 +152,62 @@ def loop_config(
     )
 
 
+@dataclasses.dataclass(frozen=True)
+class JobSetup:
+    """What a job's method and preset make of Algorithm 1's settings."""
+
+    method: Method
+    amounts: FeedbackAmounts
+    reward_training: RewardTrainingConfig
+    config: LoopConfig
+
+
+def job_setup(job: Job) -> JobSetup:
+    """The job's method, feedback amounts, reward-training and loop settings."""
+    method = get_method(job.method)
+    amounts = method.amounts(max_prefs=job.budget.max_prefs, max_demos=job.budget.max_demos)
+    overrides = dict(job.reward_training_overrides) | dict(method.reward_training)
+    training = bench_reward_training(job.env_id, overrides)
+    return JobSetup(method, amounts, training, loop_config(job, amounts, training))
+
+
+def seed_job(job: Job) -> None:
+    """The process settings every job starts from, so that a rerun repeats it."""
+    torch.set_num_threads(1)  # one job per core; torch's own threads would oversubscribe
+    torch.manual_seed(job.seed)
+
+
+LoopT = TypeVar("LoopT", bound=LeopardLoop)
+
+
+def job_loop(
+    job: Job,
+    setup: JobSetup,
+    demonstrations: DemonstrationSet,
+    loop_type: type[LoopT],
+    *,
+    source_type: type[SyntheticFeedback] = SyntheticFeedback,
+) -> LoopT:
+    """The loop a bench job runs, not yet started: the bench's oracle (``source_type``) answers
+    from the first n of ``demonstrations``, and every generator is seeded from the job's seed.
+    The diagnostics in ``benchmarks/`` pass recording subclasses as the two types."""
+    source = source_type(
+        rng=np.random.default_rng([job.seed, 1]),
+        demonstrations=keep_first(demonstrations, setup.amounts),
+        step_rewards=preference_rewards_for(job.env),
+    )
+    trainer = reward_trainer(
+        setup.method, iterations=job.budget.iterations, config=setup.reward_training
+    )
+    return loop_type(
+        setup.config,
+        source,
+        build_loop_parts(job.env, setup.config),
+        rng=np.random.default_rng([job.seed, 0]),
+        reward_trainer=trainer,
+    )
+
+
 def run_job_with(job: Job, demonstrations: DemonstrationProvider) -> dict[str, Any]:
     """Run Algorithm 1 for one job, taking demonstrations from ``demonstrations``; the
     ``true-reward`` reference runs `run_true_reward_job` instead.
@@ -163,38 +219,20 @@ def run_job_with(job: Job, demonstrations: DemonstrationProvider) -> dict[str, A
         ``reward_training``: the settings it trained the reward model with;
         ``provenance``: versions, threads and commit it ran with (`trainer.bench.provenance`).
     """
-    torch.set_num_threads(1)  # one job per core; torch's own threads would oversubscribe
-    torch.manual_seed(job.seed)
-    method = get_method(job.method)
-    if method.loss == "true-reward":
+    seed_job(job)
+    if get_method(job.method).loss == "true-reward":
         return run_true_reward_job(job) | {"provenance": provenance()}
-    budget = job.budget
-    amounts = method.amounts(max_prefs=budget.max_prefs, max_demos=budget.max_demos)
-    overrides = dict(job.reward_training_overrides) | dict(method.reward_training)
-    training_config = bench_reward_training(job.env_id, overrides)
-    config = loop_config(job, amounts, training_config)
-    demos = keep_first(demonstrations(job, amounts), amounts)
-    source = SyntheticFeedback(
-        rng=np.random.default_rng([job.seed, 1]),
-        demonstrations=demos,
-        step_rewards=preference_rewards_for(job.env),
-    )
-    loop = LeopardLoop(
-        config,
-        source,
-        build_loop_parts(job.env, config),
-        rng=np.random.default_rng([job.seed, 0]),
-        reward_trainer=reward_trainer(method, iterations=budget.iterations, config=training_config),
-    )
+    setup = job_setup(job)
+    loop = job_loop(job, setup, demonstrations(job, setup.amounts), LeopardLoop)
     loop.start()
     returns = [float(np.mean([t.true_return for t in loop.new_trajectories]))]
-    reports = [loop.iterate() for _ in range(budget.iterations)]
+    reports = [loop.iterate() for _ in range(job.budget.iterations)]
     returns += [r.agent_return_mean for r in reports]
     return {
         "returns": returns,
         "reward_model": [_iteration_stats(r) for r in reports],
-        "feedback": dataclasses.asdict(amounts),
-        "reward_training": training_config.model_dump(),
+        "feedback": dataclasses.asdict(setup.amounts),
+        "reward_training": setup.reward_training.model_dump(),
         "provenance": provenance(),
     }
 
