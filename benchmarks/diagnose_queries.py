@@ -46,6 +46,7 @@ from trainer.bench.job import job_loop, job_setup, seed_job
 from trainer.bench.presets import get_preset
 from trainer.bench.runner import Job
 from trainer.envs.cliff_walking import GOAL_CELL, N_COLS, N_ROWS, START_CELL, transition
+from trainer.envs.ref import EnvRef
 from trainer.fragments import sample_fragment_pairs
 from trainer.loop import LeopardLoop
 from trainer.query_selection import (
@@ -269,14 +270,7 @@ def greedy_episode(loop: LeopardLoop, horizon: int) -> dict[str, Any]:
 def diagnose(method: str, seed: int, *, goal_pairs: int = 0, **settings: Any) -> dict[str, Any]:
     """One job of the paper preset, as `leopard bench` runs it, with the rows above."""
     preset = get_preset(ENV_ID, "paper")
-    job = Job(
-        ENV_ID,
-        method,
-        seed,
-        preset.budget,
-        reward_training_overrides=tuple(preset.reward_training.items()),
-        env_kwargs=tuple(preset.env_kwargs.items()),
-    )
+    job = Job(ENV_ID, method, seed, preset.budget, **preset.job_settings(EnvRef(ENV_ID)))
     seed_job(job)
     setup = job_setup(job)
     if setup.amounts.n_pos_demos or setup.amounts.n_neg_demos:

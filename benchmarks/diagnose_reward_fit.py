@@ -31,6 +31,7 @@ import torch
 from trainer.bench.job import generated_demonstrations, job_loop, job_setup, keep_first, seed_job
 from trainer.bench.presets import get_preset
 from trainer.bench.runner import Job
+from trainer.envs.ref import EnvRef
 from trainer.loop import LeopardLoop
 from trainer.reward_net import RewardNet
 from trainer.reward_training import RewardTrainingResult
@@ -84,8 +85,7 @@ def main() -> None:
         args.seed,
         preset.budget,
         demos_dir=args.demos,
-        demonstrators=tuple((k, v.model_dump()) for k, v in preset.demonstrators.items()),
-        reward_training_overrides=tuple(overrides.items()),
+        **preset.job_settings(EnvRef(args.env), overrides),
     )
     seed_job(job)
     setup = job_setup(job)

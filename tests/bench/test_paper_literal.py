@@ -16,6 +16,7 @@ from trainer.bench.presets import bench_reward_training, get_preset
 from trainer.bench.runner import Job
 from trainer.envs.cliff_walking import GOAL_CELL, START_CELL
 from trainer.envs.defaults import env_defaults
+from trainer.envs.ref import EnvRef
 from trainer.types import Trajectory
 
 
@@ -47,6 +48,19 @@ def test_the_paper_literal_preset_differs_from_paper_only_where_the_text_speaks(
     described = job.describe()
     assert described["env_kwargs"] == {"absorbing_goal": False}
     assert described["demonstrators"]["positive"]["n_selected"] == 4
+
+
+def test_a_job_built_from_the_preset_is_the_bench_s_job(tmp_path: Path) -> None:
+    # The diagnostics in benchmarks/ build their job from Preset.job_settings; it must carry
+    # the literal beta, goal and demonstrators exactly as `leopard bench` does.
+    flags = ["--reward-training", "convergence_window=4", "--demos", "pool", "--seeds", "1"]
+    (bench_job,) = literal_jobs(tmp_path, *flags)
+    preset = get_preset(CLIFF, "paper-literal")
+    settings = preset.job_settings(EnvRef(CLIFF), {"convergence_window": 4})
+    built = Job(CLIFF, "leopard-all", 0, preset.budget, demos_dir="pool", **settings)
+    assert built == bench_job
+    assert dict(built.reward_training_overrides)["beta_demonstrations"] == 1.0
+    assert dict(built.env_kwargs) == {"absorbing_goal": False}
 
 
 def test_the_paper_literal_goal_can_be_left_and_the_oracle_judges_it_so(tmp_path: Path) -> None:

@@ -106,8 +106,7 @@ def sweep_jobs(args: argparse.Namespace, out: Path) -> list[Job]:
     budget = with_overrides(preset.budget, **{name: getattr(args, name) for name in BUDGET_FLAGS})
     methods = [m.name for m in parse_methods(args.methods)]
     flags = parse_assignments(args.reward_training, flag="--reward-training")
-    overrides = preset.reward_training | flags
-    bench_reward_training(env.id, overrides)  # rejects bad values now
+    bench_reward_training(env.id, preset.reward_training | flags)  # rejects bad values now
     return make_jobs(
         env.id,
         methods,
@@ -115,13 +114,8 @@ def sweep_jobs(args: argparse.Namespace, out: Path) -> list[Job]:
         budget,
         first_seed=args.first_seed,
         demos_dir=str(args.demos or out / "demos"),
-        reward_training_overrides=tuple(overrides.items()),
-        env_kwargs=tuple(preset.env_kwargs.items()),
-        env_source=tuple((k, v) for k, v in env.to_dict().items() if k not in ("id", "kwargs")),
-        demonstrators=tuple(
-            (polarity, table.model_dump()) for polarity, table in preset.demonstrators.items()
-        ),
         device=args.device,
+        **preset.job_settings(env, flags),
     )
 
 

@@ -121,6 +121,21 @@ class Preset(StrictConfig):
     reward_training: dict[str, Any] = Field(default_factory=dict)
     demonstrators: dict[str, DemoDefaults] = Field(default_factory=dict)
 
+    def job_settings(self, env: EnvRef, flags: Mapping[str, Any] | None = None) -> dict[str, Any]:
+        """The fields of a `trainer.bench.runner.Job` that this preset fixes for ``env``, with
+        ``flags`` (``--reward-training``) over its reward-training settings: one place, so the
+        bench and the diagnostics in ``benchmarks/`` build the same job."""
+        return {
+            "reward_training_overrides": tuple((self.reward_training | dict(flags or {})).items()),
+            "env_kwargs": tuple(self.env_kwargs.items()),
+            "env_source": tuple(
+                (key, value) for key, value in env.to_dict().items() if key not in ("id", "kwargs")
+            ),
+            "demonstrators": tuple(
+                (polarity, table.model_dump()) for polarity, table in self.demonstrators.items()
+            ),
+        }
+
 
 # Section 4.1's single-type feedback maxima (the mixed setting gets half of each, as the paper's
 # figures state: CliffWalking n_demos=2, n_prefs=64; HalfCheetah and LunarLander 4 and 256; Ant
