@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from trainer.bench.job import generated_demonstrations, job_loop, job_setup, keep_first, seed_job
+from trainer.bench.job import generated_demonstrations, job_loop, job_setup, seed_job
 from trainer.bench.presets import get_preset
 from trainer.bench.runner import Job
 from trainer.envs.ref import EnvRef
@@ -89,8 +89,7 @@ def main() -> None:
     )
     seed_job(job)
     setup = job_setup(job)
-    demos = generated_demonstrations(job, setup.amounts)
-    loop = job_loop(job, setup, demos, LeopardLoop)
+    loop = job_loop(job, setup, generated_demonstrations(job, setup.amounts), LeopardLoop)
     train = loop.reward_trainer
     results: list[RewardTrainingResult] = []
 
@@ -112,7 +111,7 @@ def main() -> None:
     rollouts, model = loop.pool, loop.parts.reward_model
     learnt = np.concatenate([_learnt_rewards(model, t) for t in rollouts])
     true = np.concatenate([_true_rewards(t) for t in rollouts])
-    used = keep_first(demos, setup.amounts)
+    used = loop.source.demonstrations()  # the first n, as the loop trained on them
     trajectories = [*rollouts, *used.positives, *used.negatives]
     true_returns = [float(_true_rewards(t).sum()) for t in trajectories]
     learnt_returns = [float(_learnt_rewards(model, t).sum()) for t in trajectories]
