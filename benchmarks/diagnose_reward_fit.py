@@ -26,27 +26,19 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-import torch
 
 from trainer.bench.job import generated_demonstrations, job_loop, job_setup, seed_job
 from trainer.bench.presets import get_preset
 from trainer.bench.runner import Job
 from trainer.envs.ref import EnvRef
 from trainer.loop import LeopardLoop
-from trainer.reward_net import RewardNet
 from trainer.reward_training import RewardTrainingResult
+from trainer.reward_wrapper import learnt_rewards
 from trainer.types import Trajectory
 
 
 class _FirstRewardModel(Exception):
     """Ends the run once the first reward model is trained."""
-
-
-def _learnt_rewards(model: RewardNet, trajectory: Trajectory) -> np.ndarray:
-    observations = torch.as_tensor(trajectory.observations)
-    with torch.no_grad():
-        rewards = model(observations[:-1], torch.as_tensor(trajectory.actions), observations[1:])
-    return rewards.cpu().numpy()
 
 
 def _true_rewards(trajectory: Trajectory) -> np.ndarray:
@@ -109,12 +101,12 @@ def main() -> None:
 
     (result,) = results
     rollouts, model = loop.pool, loop.parts.reward_model
-    learnt = np.concatenate([_learnt_rewards(model, t) for t in rollouts])
+    learnt = np.concatenate([learnt_rewards(model, t) for t in rollouts])
     true = np.concatenate([_true_rewards(t) for t in rollouts])
     used = loop.source.demonstrations()  # the first n, as the loop trained on them
     trajectories = [*rollouts, *used.positives, *used.negatives]
     true_returns = [float(_true_rewards(t).sum()) for t in trajectories]
-    learnt_returns = [float(_learnt_rewards(model, t).sum()) for t in trajectories]
+    learnt_returns = [float(learnt_rewards(model, t).sum()) for t in trajectories]
     print(f"{job.method} seed {job.seed} {dict(overrides)}")
     print(f"steps {result.steps} ({result.stop_reason})")
     print(f"step r {_pearson(learnt, true):.3f} over {len(true)} random-rollout transitions")

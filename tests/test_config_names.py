@@ -37,6 +37,7 @@ SAMPLES: dict[str, Any] = {
     "candidate_factor": 3,
     "n_envs": 2,
     "early_end": "absorb",
+    "agent_reward_std": 0.5,
     "device": "cpu:0",
     "wait_mode": "schedule",
     "wait_min_answers": 4,

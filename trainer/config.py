@@ -141,6 +141,13 @@ class LoopConfig(StrictConfig):
             termination and pays there the learnt reward of the absorbed steps left to the
             horizon, discounted (`trainer.reward_wrapper`), while the recorded trajectory is
             padded to the horizon; "absorb" has the agent step through the absorbing state.
+        agent_reward_std: not the paper's (Christiano et al., 2017, normalise the learnt reward
+            to a constant standard deviation): after each reward-model fit the agent is paid
+            the learnt reward times the factor that gives it this per-step standard deviation
+            over the newest rollouts (`trainer.reward_wrapper.agent_reward_scale`). A positive
+            factor leaves the learnt reward's best policy as it is; it sets the reward's scale
+            against SAC's entropy bonus, which the fit leaves arbitrary. None (the default, the
+            paper): the learnt reward as it is.
         device: torch device of the reward model and the agent ("cpu", "cuda", "auto").
         agent: keyword arguments for the SB3 constructor, over the zoo's.
         reward_model, reward_training: the reward model and its training.
@@ -156,6 +163,7 @@ class LoopConfig(StrictConfig):
     candidate_factor: PositiveInt = 8
     n_envs: PositiveInt | None = None
     early_end: EarlyEnd = "tail_reward"
+    agent_reward_std: PositiveFloat | None = None
     device: str = "cpu"
     agent: dict[str, Any] = Field(default_factory=dict)
     reward_model: RewardNetConfig = RewardNetConfig()

@@ -39,6 +39,7 @@ from trainer.query_selection import Pair, QuerySelection, score_pairs, select_qu
 from trainer.replay import relabel
 from trainer.reward_net import RewardNet
 from trainer.reward_training import RewardTrainingResult, train_reward_model
+from trainer.reward_wrapper import agent_reward_scale
 from trainer.rollout import collect_trajectories
 from trainer.types import DemonstrationSet, Fragment, Preference, Trajectory
 
@@ -108,6 +109,8 @@ class IterationReport:
             "negative", "agent_trajectories".
         query_disagreement: the ensemble's mean disagreement over the iteration's candidate
             queries, before its reward training; None for a single model.
+        reward_scale: the factor on the learnt reward the agent was paid
+            (`LoopConfig.agent_reward_std`; 1: none).
     """
 
     iteration: int
@@ -115,6 +118,7 @@ class IterationReport:
     agent_returns: tuple[float, ...]
     feedback_counts: dict[str, int] = field(default_factory=dict)
     query_disagreement: float | None = None
+    reward_scale: float = 1.0
 
     @property
     def agent_return_mean(self) -> float:
@@ -312,13 +316,31 @@ class LeopardLoop:
         )
         self._notify("reward_model")
         target = self.parts.agent.num_timesteps + self.config.steps_per_iteration
-        return AgentPhase(target, training, self._counts(demos), query_disagreement=disagreement)
+        return AgentPhase(
+            target,
+            training,
+            self._counts(demos),
+            query_disagreement=disagreement,
+            reward_scale=self._reward_scale(),
+        )
+
+    def _reward_scale(self) -> float:
+        """`LoopConfig.agent_reward_std`'s factor, over the newest rollouts (those of the
+        phase before this iteration)."""
+        if self.config.agent_reward_std is None:
+            return 1.0
+        newest = self.iteration - 1
+        rollouts = [
+            t for t, i in zip(self.pool, self.state.pool_iterations, strict=True) if i == newest
+        ]
+        return agent_reward_scale(self.parts.reward_model, rollouts, self.config.agent_reward_std)
 
     def _train_agent(self, phase: AgentPhase) -> None:
         """TrainAgent up to the phase's target step count, or until ``stop``."""
         agent = self.parts.agent
+        self.parts.venv.reward_scale = phase.reward_scale
         if isinstance(agent, OffPolicyAlgorithm):  # its stored rewards are the old model's
-            relabel(agent, self.parts.reward_model, agent_discount(agent))
+            relabel(agent, self.parts.reward_model, agent_discount(agent), scale=phase.reward_scale)
         remaining = phase.target_timesteps - agent.num_timesteps
         if remaining > 0:
             stopper = StopOnEvent(self.stop)
@@ -356,6 +378,7 @@ class LeopardLoop:
             agent_returns=tuple(t.true_return for t in phase.episodes),
             feedback_counts=phase.feedback_counts,
             query_disagreement=phase.query_disagreement,
+            reward_scale=phase.reward_scale,
         )
         self.reports.append(report)
         self._notify("agent")

@@ -43,6 +43,8 @@ class AgentPhase:
         episodes: episodes completed by the agent so far in this phase.
         query_disagreement: the ensemble's mean disagreement over this iteration's candidate
             queries (`trainer.query_selection`); None for a single model.
+        reward_scale: the factor on the learnt reward the agent is paid in this phase
+            (`LoopConfig.agent_reward_std`; 1: the learnt reward as it is).
     """
 
     target_timesteps: int
@@ -50,6 +52,7 @@ class AgentPhase:
     feedback_counts: dict[str, int]
     episodes: list[Trajectory] = field(default_factory=list)
     query_disagreement: float | None = None
+    reward_scale: float = 1.0
 
 
 @dataclass
@@ -112,6 +115,7 @@ class LoopState:
                 "feedback_counts": phase.feedback_counts,
                 "episodes": store.put_all(phase.episodes),
                 "query_disagreement": phase.query_disagreement,
+                "reward_scale": phase.reward_scale,
             },
         }
         (directory / STATE_FILE).write_text(json.dumps(scalars, default=_json_int))
@@ -138,6 +142,7 @@ class LoopState:
                 feedback_counts=phase["feedback_counts"],
                 episodes=store.get_all(phase["episodes"]),
                 query_disagreement=phase.get("query_disagreement"),
+                reward_scale=phase.get("reward_scale", 1.0),
             ),
         )
 

@@ -49,9 +49,12 @@ class LearntRewardReplayBuffer(ReplayBuffer):
         super().add(obs, next_obs, action, reward, done, infos)
 
 
-def relabel(agent: OffPolicyAlgorithm, reward_model: RewardNet, discount: float) -> int:
-    """Replace every reward in ``agent``'s replay buffer by ``reward_model``'s, with the
-    absorbed tails discounted by ``discount``; returns how many transitions were relabelled.
+def relabel(
+    agent: OffPolicyAlgorithm, reward_model: RewardNet, discount: float, *, scale: float = 1.0
+) -> int:
+    """Replace every reward in ``agent``'s replay buffer by ``reward_model``'s times ``scale``,
+    with the absorbed tails discounted by ``discount``; returns how many transitions were
+    relabelled.
 
     Raises:
         ValueError: for a buffer with ``optimize_memory_usage`` (its terminal next
@@ -76,7 +79,7 @@ def relabel(agent: OffPolicyAlgorithm, reward_model: RewardNet, discount: float)
             batch = (torch.as_tensor(x[rows]) for x in (obs, actions, next_obs))
             rewards[rows] = reward_model(*batch).cpu().numpy()
         rewards += _tails(buffer, reward_model, next_obs, discount)
-    buffer.rewards[:stored] = rewards.reshape(stored, buffer.n_envs)
+    buffer.rewards[:stored] = scale * rewards.reshape(stored, buffer.n_envs)
     return flat
 
 

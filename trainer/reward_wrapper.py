@@ -17,6 +17,7 @@ while none of its rollout steps is spent absorbed.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -25,6 +26,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 
 from trainer.reward_net import RewardNet
+from trainer.types import Trajectory
 
 
 class LearntRewardVecEnv(VecEnvWrapper):
@@ -35,6 +37,10 @@ class LearntRewardVecEnv(VecEnvWrapper):
         reward_model: the learnt reward; it can be swapped with `set_reward_model`.
         discount: the agent's discount factor, for the absorbed tails of episodes that end
             early (module docstring); None: set it (`discount` attribute) before such an end.
+
+    Attributes:
+        reward_scale: the factor on the learnt reward the agent is paid (`agent_reward_scale`);
+            the loop sets it for each agent phase.
     """
 
     def __init__(
@@ -43,6 +49,7 @@ class LearntRewardVecEnv(VecEnvWrapper):
         super().__init__(venv)
         self.reward_model = reward_model
         self.discount = discount
+        self.reward_scale = 1.0
         self._last_obs: Any = None
         self._actions: np.ndarray | None = None
 
@@ -75,7 +82,8 @@ class LearntRewardVecEnv(VecEnvWrapper):
         for info, true_reward in zip(infos, true_rewards, strict=True):
             info["true_reward"] = float(true_reward)
         self._last_obs = observations
-        return observations, (rewards.cpu().numpy() + tails).astype(np.float32), dones, infos
+        paid = self.reward_scale * (rewards.cpu().numpy() + tails)
+        return observations, paid.astype(np.float32), dones, infos
 
     def _absorbed_tails(self, reached: np.ndarray, infos: list[dict[str, Any]]) -> np.ndarray:
         """Per env, the discounted learnt reward of the absorbed steps its episode skipped."""
@@ -91,6 +99,25 @@ class LearntRewardVecEnv(VecEnvWrapper):
             self.reward_model, reached[ended], actions, steps, self.discount
         )
         return tails
+
+
+def agent_reward_scale(
+    reward_model: RewardNet, trajectories: Sequence[Trajectory], target_std: float
+) -> float:
+    """The factor that gives the learnt reward a per-step standard deviation of ``target_std``
+    over the transitions of ``trajectories`` (1 where it does not vary there)."""
+    rewards = [learnt_rewards(reward_model, t) for t in trajectories]
+    spread = float(np.concatenate(rewards).std()) if rewards else 0.0
+    return target_std / spread if spread > 0 else 1.0
+
+
+def learnt_rewards(reward_model: RewardNet, trajectory: Trajectory) -> np.ndarray:
+    """The learnt reward of each transition of ``trajectory``: ``[T]``."""
+    observations = torch.as_tensor(trajectory.observations)
+    actions = torch.as_tensor(trajectory.actions)
+    with torch.no_grad():
+        rewards = reward_model(observations[:-1], actions, observations[1:])
+    return rewards.cpu().numpy()
 
 
 def absorbed_tails(

@@ -50,6 +50,7 @@ def test_state_round_trips_and_shares_files_with_the_previous_checkpoint(tmp_pat
         reward_training=RewardTrainingResult((0.5, 0.25), "converged", 64),
         feedback_counts={"preferences": 1},
         episodes=[trajectory(3)],
+        reward_scale=12.5,
     )
     state = LoopState(
         started=True,
@@ -75,6 +76,7 @@ def test_state_round_trips_and_shares_files_with_the_previous_checkpoint(tmp_pat
     assert loaded.agent_phase is not None
     assert loaded.agent_phase.reward_training == phase.reward_training
     assert loaded.agent_phase.target_timesteps == 5000
+    assert loaded.agent_phase.reward_scale == 12.5  # a resumed phase pays as it did
     assert_same(loaded.agent_phase.episodes, phase.episodes)
     resumed = np.random.default_rng()
     resumed.bit_generator.state = loaded.rng_state

@@ -21,8 +21,9 @@ from trainer.loop import LeopardLoop
 from trainer.parts import build_loop_parts, seeded_vec_env
 from trainer.replay import LearntRewardReplayBuffer, relabel
 from trainer.reward_net import RewardNet
-from trainer.reward_wrapper import LearntRewardVecEnv
+from trainer.reward_wrapper import LearntRewardVecEnv, agent_reward_scale, learnt_rewards
 from trainer.rollout import RecordTrajectories
+from trainer.types import Trajectory
 
 DISCOUNT = 0.99
 
@@ -108,7 +109,8 @@ def test_relabelled_rewards_are_what_the_new_model_pays(env_id: str, steps: int)
         assert buffer.absorbed_steps[:steps].sum() > 0  # the tails were exercised
 
 
-def test_the_loop_trains_sac_on_the_current_models_rewards() -> None:
+@pytest.mark.parametrize("agent_reward_std", [None, 2.0])
+def test_the_loop_trains_sac_on_the_current_models_rewards(agent_reward_std: float | None) -> None:
     config = LoopConfig(
         seed=0,
         iterations=2,
@@ -117,12 +119,13 @@ def test_the_loop_trains_sac_on_the_current_models_rewards() -> None:
         queries_per_iteration=4,
         fragment_length=16,
         agent={"learning_starts": 100, "batch_size": 32},
+        agent_reward_std=agent_reward_std,
     )
     parts = build_loop_parts(resolve_env("Pendulum-v1"), config)
     loop = LeopardLoop(
         config, SyntheticFeedback(rng=np.random.default_rng(0)), parts, rng=np.random.default_rng(0)
     )
-    loop.run()
+    reports = loop.run()
     parts.close()
     assert isinstance(parts.agent, OffPolicyAlgorithm)
     buffer = parts.agent.replay_buffer
@@ -134,6 +137,36 @@ def test_the_loop_trains_sac_on_the_current_models_rewards() -> None:
             torch.as_tensor(buffer.observations[:800, 0]),
             torch.as_tensor(actions),
             torch.as_tensor(buffer.next_observations[:800, 0]),
-        )
-    # The first phase's steps were paid by the first model and relabelled before the second.
-    np.testing.assert_allclose(buffer.rewards[:800, 0], current.numpy(), rtol=1e-5, atol=1e-6)
+        ).numpy()
+    scale = 1.0
+    if agent_reward_std is not None:
+        # The last factor is set on the first iteration's rollouts, by the final model.
+        newest = [t for t, i in zip(loop.pool, loop.state.pool_iterations, strict=True) if i == 1]
+        spread = np.concatenate([learnt_rewards(parts.reward_model, t) for t in newest]).std()
+        scale = agent_reward_std / spread
+        assert scale != pytest.approx(1.0, abs=0.05)
+    assert reports[-1].reward_scale == pytest.approx(scale, rel=1e-5)
+    # The first phase's steps were paid by the first model and relabelled before the second;
+    # the second's were paid by the wrapper: both at the last factor.
+    np.testing.assert_allclose(buffer.rewards[:800, 0], scale * current, rtol=1e-5, atol=1e-6)
+
+
+def test_agent_reward_scale_sets_the_spread_and_leaves_a_flat_reward_alone() -> None:
+    model = _reward_model("Pendulum-v1", 0)
+    env = resolve_env("Pendulum-v1").make()
+    env.action_space.seed(0)
+    observations = [env.reset(seed=0)[0]]
+    actions = []
+    for _ in range(50):
+        action = env.action_space.sample()
+        actions.append(action)
+        observations.append(env.step(action)[0])
+    env.close()
+    trajectory = Trajectory(observations=np.array(observations), actions=np.array(actions))
+    scale = agent_reward_scale(model, [trajectory], 0.5)
+    assert (scale * learnt_rewards(model, trajectory)).std() == pytest.approx(0.5, rel=1e-5)
+    flat = RewardNet(env.observation_space, env.action_space)
+    for parameter in flat.parameters():
+        torch.nn.init.zeros_(parameter)
+    assert agent_reward_scale(flat, [trajectory], 0.5) == 1.0
+    assert agent_reward_scale(model, [], 0.5) == 1.0

@@ -131,6 +131,7 @@ def _iteration_stats(report: IterationReport) -> dict[str, Any]:
         "episodes": len(report.agent_returns),
         "feedback": report.feedback_counts,
         "query_disagreement": report.query_disagreement,
+        "reward_scale": report.reward_scale,
     }
 
 
@@ -146,6 +147,7 @@ def loop_config(
         queries_per_iteration=amounts.n_prefs // budget.iterations,
         fragment_length=budget.fragment_length,
         query_selection=method.query_selection,
+        agent_reward_std=method.agent_reward_std,
         device=job.device,
         reward_model=RewardNetConfig(ensemble_size=method.ensemble_size),
         reward_training=reward_training,

@@ -11,12 +11,17 @@ Not the paper's either: the active-query rows (issue 22), ``leopard-prefs-<strat
 queries that the strategy picks (`trainer.query_selection`); all of them use the same ensemble,
 so within the group only the query selection differs (``leopard-prefs`` is the single model).
 
+Nor the ``-scaled`` rows (``leopard-prefs-pos-scaled``, ``ailp-scaled`` ...): the method with the
+agent paid the learnt reward rescaled to a per-step spread of `AGENT_REWARD_STD` after each fit
+(`trainer.config.LoopConfig.agent_reward_std`).
+
 One row is not a method of the paper: ``true-reward`` trains the same agent on the env's own
 reward with no feedback (`trainer.bench.reference`), the reference the others are read against.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal
@@ -74,6 +79,7 @@ class Method:
             sweep's), e.g. a remedy for imperfect demonstrations.
         query_selection: the loop's ``query_selection`` (which pairs are asked).
         ensemble_size: the reward model's ``ensemble_size`` (members).
+        agent_reward_std: the loop's ``agent_reward_std`` (None: the learnt reward as it is).
     """
 
     name: str
@@ -84,6 +90,7 @@ class Method:
     reward_training: Mapping[str, Any] = field(default_factory=dict)
     query_selection: QueryStrategy = "newest"
     ensemble_size: int = 1
+    agent_reward_std: float | None = None
 
     def __post_init__(self) -> None:
         if self.epochs is not None and self.epochs < 1:
@@ -126,6 +133,10 @@ class Method:
 
 
 EARLY: Mapping[str, Any] = {"agent_below_positives_until": 1}
+# The "-scaled" rows' agent_reward_std, fixed before any of them ran: unit per-step spread, the
+# scale of the MuJoCo envs' true rewards over random rollouts (Ant 0.67).
+AGENT_REWARD_STD = 1.0
+SCALED_BASES = ("leopard-prefs", "leopard-pos", "leopard-prefs-pos", "ailp", "ailp-pos")
 ACTIVE_ENSEMBLE = 5  # members of the active-query rows' reward model
 ACTIVE_STRATEGIES: tuple[QueryStrategy, ...] = ("newest", "uniform", "disagreement", "entropy")
 
@@ -193,7 +204,18 @@ def _registry() -> dict[str, Method]:
             Method(f"ailp-e{epochs}", "ailp", PREFS_POS, epochs, "AILP"),
             Method(f"ailp-pos-e{epochs}", "ailp", POS, epochs, "AILP"),
         ]
+    methods += [_scaled(m) for m in methods if m.name in SCALED_BASES or "deepirl-rlhf" in m.name]
     return {method.name: method for method in methods}
+
+
+def _scaled(method: Method) -> Method:
+    """``method`` with the agent paid the learnt reward at unit spread (not the paper's)."""
+    return dataclasses.replace(
+        method,
+        name=f"{method.name}-scaled",
+        label=f"{method.label}, learnt reward scaled (ours)",
+        agent_reward_std=AGENT_REWARD_STD,
+    )
 
 
 METHODS: dict[str, Method] = _registry()

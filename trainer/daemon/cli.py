@@ -70,6 +70,7 @@ SETTING_FLAGS = (
     "candidate_factor",
     "n_envs",
     "early_end",
+    "agent_reward_std",
     "device",
     "wait_mode",
     "wait_min_answers",
@@ -105,6 +106,12 @@ def add_setting_flags(parser: argparse.ArgumentParser) -> None:
         help="envs beyond the paper's that end before the horizon: end the agent's episode and "
         "pay the absorbed tail's learnt reward there (tail_reward), or step through the "
         "absorbing state (absorb)",
+    )
+    settings.add_argument(
+        "--agent-reward-std",
+        type=float,
+        help="pay the agent the learnt reward rescaled to this per-step standard deviation "
+        "over the newest rollouts (not the paper's; default: as it is)",
     )
     settings.add_argument("--device", help="torch device of the reward model and agent")
     settings.add_argument("--wait-mode", choices=("answers", "schedule"), help="[wait] mode")

@@ -211,6 +211,8 @@ class TrainerDaemon:
         }
         if report.query_disagreement is not None:
             record["query_disagreement"] = report.query_disagreement
+        if self.config.agent_reward_std is not None:
+            record["reward_scale"] = report.reward_scale
         record |= {f"feedback_{name}": count for name, count in report.feedback_counts.items()}
         logger.info("%s", _iteration_line(record, self.config.iterations))
         scalars = {k: float(v) for k, v in record.items() if isinstance(v, int | float)}
