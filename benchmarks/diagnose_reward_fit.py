@@ -8,7 +8,9 @@ first preferences, the demonstrations, TrainRewardModel; `trainer.bench.job.job_
 - ``step r``: Pearson r of learnt against true per-step rewards over the random rollouts'
   transitions (what the agent is trained on);
 - ``return r``: Pearson r of learnt against true returns over the rollouts and the
-  demonstrations (what the orderings constrain), with both returns listed.
+  demonstrations (what the orderings constrain), with both returns listed;
+- ``per-step std``: the spread of learnt and true per-step rewards over those transitions (the
+  scale SAC weighs against its entropy bonus).
 
 A model can order whole trajectories right (high ``return r``) from features that say nothing
 about which step is better (``step r`` near 0); the agent then gets no usable signal.
@@ -111,6 +113,7 @@ def main() -> None:
     print(f"steps {result.steps} ({result.stop_reason})")
     print(f"step r {_pearson(learnt, true):.3f} over {len(true)} random-rollout transitions")
     print(f"return r {_pearson(learnt_returns, true_returns):.3f}")
+    print(f"per-step std: learnt {learnt.std():.3f}, true {true.std():.3f}")
     print("true returns  ", " ".join(f"{x:.0f}" for x in true_returns))
     print("learnt returns", " ".join(f"{x:.1f}" for x in learnt_returns))
 
