@@ -25,7 +25,7 @@ import torch
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 
-from trainer.reward_net import RewardNet
+from trainer.reward_net import RewardNet, TransitionBatch
 from trainer.types import Trajectory
 
 
@@ -106,17 +106,18 @@ def agent_reward_scale(
 ) -> float:
     """The factor that gives the learnt reward a per-step standard deviation of ``target_std``
     over the transitions of ``trajectories`` (1 where it does not vary there)."""
-    rewards = [learnt_rewards(reward_model, t) for t in trajectories]
-    spread = float(np.concatenate(rewards).std()) if rewards else 0.0
+    if not trajectories:
+        return 1.0
+    with torch.no_grad():  # one forward pass over every transition
+        rewards = reward_model.batch_rewards(TransitionBatch.from_trajectories(trajectories))
+    spread = float(rewards.std(unbiased=False))
     return target_std / spread if spread > 0 else 1.0
 
 
 def learnt_rewards(reward_model: RewardNet, trajectory: Trajectory) -> np.ndarray:
     """The learnt reward of each transition of ``trajectory``: ``[T]``."""
-    observations = torch.as_tensor(trajectory.observations)
-    actions = torch.as_tensor(trajectory.actions)
     with torch.no_grad():
-        rewards = reward_model(observations[:-1], actions, observations[1:])
+        rewards = reward_model.batch_rewards(TransitionBatch.from_trajectories([trajectory]))
     return rewards.cpu().numpy()
 
 
