@@ -79,9 +79,8 @@ def page_loads(url: str, *, loads: int, browser: Any) -> np.ndarray:
     return np.asarray(times)
 
 
-def bare_viser_loads(*, loads: int, browser: Any) -> np.ndarray:
-    """`page_loads` of a bare viser page: one caption and one 960x240 picture on connect."""
-    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+def show_one_pair_on_connect(server: viser.ViserServer) -> None:
+    """Make ``server`` a bare page: one caption and one 960x240 picture for each browser."""
     picture = encode_jpeg(np.full((240, 960, 3), 128, dtype=np.uint8))
 
     @server.on_client_connect
@@ -89,6 +88,11 @@ def bare_viser_loads(*, loads: int, browser: Any) -> np.ndarray:
         client.gui.add_html('<div data-query="1">a pair</div>')
         show_jpeg(client.gui.add_image(np.zeros((8, 8, 3), np.uint8), format="jpeg"), picture)
 
+
+def bare_viser_loads(*, loads: int, browser: Any) -> np.ndarray:
+    """`page_loads` of a bare viser page: one caption and one 960x240 picture on connect."""
+    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+    show_one_pair_on_connect(server)
     try:
         return page_loads(f"http://127.0.0.1:{server.get_port()}", loads=loads, browser=browser)
     finally:

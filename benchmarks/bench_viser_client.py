@@ -44,10 +44,9 @@ from websockets.http11 import Response
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from benchmarks.bench_ui_latency import show_one_pair_on_connect
 from tests.support.server_process import free_port
 from tests.webui.support import chromium
-from webui.frames import encode_jpeg
-from webui.viser_compat import show_jpeg
 
 PICTURE_SHOWN = """() => document.querySelector("img[src^='blob:']")"""
 ALPHABET = (
@@ -134,13 +133,7 @@ def bare_page(files: dict[str, tuple[bytes, str]] | None) -> Iterator[str]:
         server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
     finally:
         viser_infra.websockets.asyncio.server.serve = real_serve  # type: ignore[misc]
-    picture = encode_jpeg(np.full((240, 960, 3), 128, dtype=np.uint8))
-
-    @server.on_client_connect
-    def _show(client: viser.ClientHandle) -> None:
-        client.gui.add_html('<div data-query="1">a pair</div>')
-        show_jpeg(client.gui.add_image(np.zeros((8, 8, 3), np.uint8), format="jpeg"), picture)
-
+    show_one_pair_on_connect(server)
     try:
         yield f"http://127.0.0.1:{server.get_port()}"
     finally:
