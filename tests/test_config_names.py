@@ -34,6 +34,7 @@ SAMPLES: dict[str, Any] = {
     "fragment_length": 8,
     "newest_fraction": 0.25,
     "query_selection": "entropy",
+    "rare_fraction": 0.5,
     "candidate_factor": 3,
     "n_envs": 2,
     "early_end": "absorb",

@@ -20,7 +20,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 TransitionInput = Literal["obs", "act", "next_obs"]
-QueryStrategy = Literal["newest", "uniform", "disagreement", "entropy"]
+QueryStrategy = Literal["newest", "uniform", "disagreement", "entropy", "rarity"]
 EarlyEnd = Literal["tail_reward", "absorb"]
 FirstPhase = Literal["random", "novelty"]
 EARLY_ENDS: tuple[EarlyEnd, ...] = ("tail_reward", "absorb")
@@ -147,7 +147,12 @@ class LoopConfig(StrictConfig):
             pairs biased by ``newest_fraction``), "uniform" (random pairs of the whole pool),
             "disagreement" (the candidates whose preference probability the ensemble members
             disagree on most; needs ``reward_model.ensemble_size >= 2``), "entropy" (the
-            candidates whose mean preference probability is nearest 1/2).
+            candidates whose mean preference probability is nearest 1/2), "rarity" (not in
+            the literature we know of: ``rare_fraction`` of the queries hold the pool's rarest
+            fragments, `trainer.rarity`, the rest by "disagreement"; Discrete observations
+            and ``reward_model.ensemble_size >= 2``).
+        rare_fraction: the share of each iteration's queries that "rarity" gives to the rarest
+            fragments, each against a uniformly drawn one.
         candidate_factor: "disagreement" and "entropy" score this many times
             ``queries_per_iteration`` uniformly drawn candidate pairs and ask the best.
         n_envs: parallel environments; None takes the zoo's setting (1 when it has none).
@@ -187,6 +192,7 @@ class LoopConfig(StrictConfig):
     fragment_length: PositiveInt = 16
     newest_fraction: Fraction = 0.5
     query_selection: QueryStrategy = "newest"
+    rare_fraction: Fraction = 0.25
     candidate_factor: PositiveInt = 8
     n_envs: PositiveInt | None = None
     early_end: EarlyEnd = "tail_reward"
@@ -211,9 +217,9 @@ class LoopConfig(StrictConfig):
     @model_validator(mode="after")
     def _ensemble_uses_have_members(self) -> LoopConfig:
         members = self.reward_model.ensemble_size
-        if self.query_selection == "disagreement" and members < 2:
+        if self.query_selection in ("disagreement", "rarity") and members < 2:
             raise ValueError(
-                "query_selection 'disagreement' needs reward_model.ensemble_size >= 2 "
+                f"query_selection {self.query_selection!r} needs reward_model.ensemble_size >= 2 "
                 f"(members to disagree), got {members}"
             )
         if self.exploration_bonus > 0 and members < 2:

@@ -19,7 +19,7 @@ from __future__ import annotations
 import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Literal, Protocol
+from typing import Any, Literal, Protocol
 
 import gymnasium as gym
 import numpy as np
@@ -250,6 +250,8 @@ class LeopardLoop:
         (or, with ``first_phase = "novelty"``, the agent trained on novelty alone)."""
         steps = self.config.steps_per_iteration
         venv = self.parts.venv
+        if self.config.query_selection == "rarity":
+            _require_discrete(venv.observation_space, "query_selection 'rarity'")
         if self.config.first_phase == "novelty":
             episodes = self._novelty_phase(steps)
         else:
@@ -261,12 +263,7 @@ class LeopardLoop:
 
     def _novelty_phase(self, steps: int) -> list[Trajectory]:
         """The agent's first ``steps`` steps, paid `VisitNovelty`; its completed episodes."""
-        space = self.parts.venv.observation_space
-        if not isinstance(space, gym.spaces.Discrete):
-            raise ValueError(
-                f"first_phase 'novelty' counts visits of Discrete observations; this env's are "
-                f"{type(space).__name__}"
-            )
+        space = _require_discrete(self.parts.venv.observation_space, "first_phase 'novelty'")
         self.parts.venv.set_reward_model(VisitNovelty(int(space.n), int(space.start)))
         self.parts.venv.reward_scale = 1.0
         self._learn(self.parts.agent.num_timesteps + steps, "novelty steps")
@@ -429,3 +426,13 @@ class LeopardLoop:
         while self.iteration < self.config.iterations or self.state.agent_phase is not None:
             self.iterate()
         return self.reports
+
+
+def _require_discrete(space: gym.Space[Any], setting: str) -> gym.spaces.Discrete:
+    """``space``, if Discrete; a setting that counts visits of observations needs it."""
+    if not isinstance(space, gym.spaces.Discrete):
+        raise ValueError(
+            f"{setting} counts visits of Discrete observations; this env's are "
+            f"{type(space).__name__}"
+        )
+    return space

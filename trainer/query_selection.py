@@ -10,6 +10,12 @@ each with the reward model, and keep the highest scores:
 - entropy: the binary entropy of the members' mean ``P(a > b)``, highest where that mean is
   nearest 1/2: pairs the model finds hardest to call.
 
+``rarity`` asks ``rare_fraction`` of the queries about the pool's rarest fragments
+(`trainer.rarity`), each against a uniformly drawn fragment, and the rest by ``disagreement``:
+a candidate drawn uniformly almost never holds a state that few trajectories reach, however
+the candidates are scored. Its pairs carry no scores: a rare pair's worth is not the model's
+disagreement, so the daemon neither ranks nor withdraws them by it.
+
 ``beta`` is the preferences' rationality of the loss (``beta_preferences``). The score of an
 asked pair is what the daemon publishes as its queue priority, and re-scoring an open query with
 a newer model says whether it is still worth asking (`QuerySelection.cut`).
@@ -25,11 +31,13 @@ import torch
 
 from trainer.config import LoopConfig, QueryStrategy
 from trainer.fragments import sample_fragment_pairs
+from trainer.rarity import rarest_fragments
 from trainer.reward_net import RewardNet, member_fragment_returns
 from trainer.types import Fragment, Trajectory
 
 Pair = tuple[Fragment, Fragment]
-SCORED: tuple[QueryStrategy, ...] = ("disagreement", "entropy")
+RANDOM: tuple[QueryStrategy, ...] = ("newest", "uniform")
+SCORED: tuple[QueryStrategy, ...] = ("disagreement", "entropy")  # their pairs carry scores
 
 
 def preference_probabilities(
@@ -111,7 +119,7 @@ def select_queries(
 
     Args:
         config: strategy, counts, fragment length, ``newest_fraction``, ``candidate_factor``.
-        model: the newest reward model (an ensemble for ``disagreement``).
+        model: the newest reward model (an ensemble for ``disagreement`` and ``rarity``).
         pool: every trajectory a fragment may come from, oldest first.
         n_newest: how many of the last trajectories are the newest rollouts.
         rng: draws the (candidate) pairs.
@@ -123,7 +131,7 @@ def select_queries(
     lengths = [t.length for t in pool]
     last_starts = [t.repeated_tail_start for t in pool] if cap_repeated_tails else None
     beta = config.reward_training.beta_preferences
-    if strategy not in SCORED:
+    if strategy in RANDOM:
         newest = strategy == "newest"
         pairs = sample_fragment_pairs(
             lengths,
@@ -136,6 +144,9 @@ def select_queries(
         )
         disagreement = _mean_disagreement(model, pool, pairs, beta)
         return QuerySelection(strategy, pairs, disagreement=disagreement)
+    rare = (
+        rare_pairs(config, pool, rng=rng, last_starts=last_starts) if strategy == "rarity" else []
+    )
     candidates = sample_fragment_pairs(
         lengths,
         count * config.candidate_factor,
@@ -144,16 +155,49 @@ def select_queries(
         last_starts=last_starts,
     )
     probabilities = preference_probabilities(model, pool, candidates, beta=beta)
-    scores = _SCORES[strategy](probabilities)
+    scores = _SCORES["disagreement" if strategy == "rarity" else strategy](probabilities)
     # Stable, so equal scores keep the candidates' random order.
-    best = np.argsort(-scores, kind="stable")[:count]
+    best = np.argsort(-scores, kind="stable")[: count - len(rare)]
+    pairs = rare + [candidates[i] for i in best]
+    disagreement = _disagreement_of(probabilities, model)
+    if strategy == "rarity":
+        return QuerySelection(strategy, pairs, disagreement=disagreement)
     return QuerySelection(
         strategy,
-        [candidates[i] for i in best],
+        pairs,
         scores=scores[best],
         cut=float(scores[best].min()) if len(best) else None,
-        disagreement=_disagreement_of(probabilities, model),
+        disagreement=disagreement,
     )
+
+
+def rare_pairs(
+    config: LoopConfig,
+    pool: Sequence[Trajectory],
+    *,
+    rng: np.random.Generator,
+    last_starts: Sequence[int] | None = None,
+) -> list[Pair]:
+    """``rare_fraction`` of the queries: each of the pool's rarest fragments against a
+    uniformly drawn other one."""
+    length = config.fragment_length
+    wanted = round(config.rare_fraction * config.queries_per_iteration)
+    rarest = rarest_fragments(
+        pool, wanted, fragment_length=length, rng=rng, last_starts=last_starts
+    )
+    partners = sample_fragment_pairs(
+        [t.length for t in pool],
+        len(rarest),
+        fragment_length=length,
+        rng=rng,
+        last_starts=last_starts,
+    )
+    pairs = []
+    for fragment, (first, second) in zip(rarest, partners, strict=True):
+        other = first if first != fragment else second  # a pair's two fragments differ
+        # Either side, so that a person does not learn where the rare clip is shown.
+        pairs.append((fragment, other) if rng.random() < 0.5 else (other, fragment))
+    return pairs
 
 
 def _disagreement_of(probabilities: np.ndarray, model: RewardNet) -> float | None:

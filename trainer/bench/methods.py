@@ -34,7 +34,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
 from trainer.config import FirstPhase, QueryStrategy
 
@@ -154,7 +154,7 @@ EARLY: Mapping[str, Any] = {"agent_below_positives_until": 1}
 AGENT_REWARD_STD = 1.0
 SCALED_BASES = ("leopard-prefs", "leopard-pos", "leopard-prefs-pos", "ailp", "ailp-pos")
 ACTIVE_ENSEMBLE = 5  # members of the active-query rows' reward model
-ACTIVE_STRATEGIES: tuple[QueryStrategy, ...] = ("newest", "uniform", "disagreement", "entropy")
+ACTIVE_STRATEGIES: tuple[QueryStrategy, ...] = get_args(QueryStrategy)
 # The "-explore" rows' exploration bonus, fixed before any of them ran: one standard deviation
 # of the members in the first iteration (optimism of one sigma), halved in each iteration after
 # (the loop's default decay), so the last agent phases pay almost the mean alone.

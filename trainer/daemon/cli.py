@@ -67,6 +67,7 @@ SETTING_FLAGS = (
     "fragment_length",
     "newest_fraction",
     "query_selection",
+    "rare_fraction",
     "candidate_factor",
     "n_envs",
     "early_end",
@@ -96,8 +97,14 @@ def add_setting_flags(parser: argparse.ArgumentParser) -> None:
     settings.add_argument("--newest-fraction", type=float, help="bias of queries to new rollouts")
     settings.add_argument(
         "--query-selection",
-        choices=("newest", "uniform", "disagreement", "entropy"),
-        help="which pairs are asked (disagreement needs [reward_model] ensemble_size >= 2)",
+        choices=("newest", "uniform", "disagreement", "entropy", "rarity"),
+        help="which pairs are asked (disagreement and rarity need [reward_model] "
+        "ensemble_size >= 2)",
+    )
+    settings.add_argument(
+        "--rare-fraction",
+        type=float,
+        help="share of the queries that rarity asks about the rarest fragments",
     )
     settings.add_argument(
         "--candidate-factor", type=int, help="candidates scored per query asked (scored selection)"

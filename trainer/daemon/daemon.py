@@ -310,6 +310,7 @@ def _iteration_line(record: dict[str, Any], iterations: int) -> str:
 # Resume settings added later: a checkpoint without one was written with its default.
 _RESUME_DEFAULTS: dict[str, Any] = {
     "query_selection": "newest",
+    "rare_fraction": 0.25,
     "candidate_factor": 8,
     "ensemble_size": 1,
     "prior_scale": 0.0,
@@ -326,6 +327,7 @@ def _resume_settings(env: EnvRef, config: TrainerConfig) -> dict[str, Any]:
         "fragment_length": config.fragment_length,
         "newest_fraction": config.newest_fraction,
         "query_selection": config.query_selection,
+        "rare_fraction": config.rare_fraction,
         "candidate_factor": config.candidate_factor,
         "ensemble_size": config.reward_model.ensemble_size,
         "prior_scale": config.reward_model.prior_scale,
