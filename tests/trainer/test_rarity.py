@@ -10,8 +10,13 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
+import trainer.envs  # noqa: F401  (registers the leopard envs)
+from oracle.synthetic import SyntheticFeedback
 from trainer.config import ConfigError, LoopConfig, RewardNetConfig, parse_config
+from trainer.envs.resolve import resolve_env
 from trainer.fragments import sample_fragment_pairs
+from trainer.loop import LeopardLoop
+from trainer.parts import build_loop_parts
 from trainer.query_selection import (
     disagreement_scores,
     preference_probabilities,
@@ -116,3 +121,49 @@ def test_rarity_puts_the_rare_fragment_on_either_side() -> None:
 def test_rarity_needs_an_ensemble() -> None:
     with pytest.raises(ConfigError, match=r"'rarity' needs reward_model\.ensemble_size >= 2"):
         parse_config(LoopConfig, {"query_selection": "rarity"}, where="test")
+
+
+def _loop(env_id: str, config: LoopConfig) -> LeopardLoop:
+    parts = build_loop_parts(resolve_env(env_id), config)
+    feedback = SyntheticFeedback(rng=np.random.default_rng(0))
+    return LeopardLoop(config, feedback, parts, rng=np.random.default_rng(0))
+
+
+def test_the_loop_asks_about_the_rarest_fragments_of_its_pool() -> None:
+    config = LoopConfig(
+        seed=0,
+        iterations=1,
+        rollout_steps=1000,  # 500 random steps (two CliffWalking episodes), one agent phase
+        n_envs=1,
+        queries_per_iteration=4,
+        fragment_length=8,
+        agent={"n_steps": 64, "batch_size": 32},
+        query_selection="rarity",
+        rare_fraction=0.5,
+        reward_model=RewardNetConfig(ensemble_size=2),
+    )
+    loop = _loop("leopard/CliffWalking-v0", config)
+    loop.start()
+    loop.iterate()
+    loop.parts.close()
+    selection = loop.query_selection
+    assert selection is not None and selection.strategy == "rarity"
+    rarity = dict(fragment_rarities(loop.pool, 8))
+    highest = max(rarity.values())
+    # The first two pairs each hold a fragment reaching a state fewest walks reach.
+    assert [max(rarity[a], rarity[b]) for a, b in selection.pairs[:2]] == [highest, highest]
+    assert len(selection.pairs) == 4 and len(loop.state.preferences) == 4
+
+
+def test_a_rarity_loop_needs_discrete_observations() -> None:
+    config = LoopConfig(
+        rollout_steps=900,
+        iterations=2,
+        n_envs=1,
+        query_selection="rarity",
+        reward_model=RewardNetConfig(ensemble_size=2),
+    )
+    loop = _loop("Pendulum-v1", config)
+    with pytest.raises(ValueError, match="'rarity' counts visits of Discrete observations"):
+        loop.start()
+    loop.parts.close()
