@@ -53,7 +53,7 @@ def _pearson(a: Sequence[float] | np.ndarray, b: Sequence[float] | np.ndarray) -
     return float(np.corrcoef(np.asarray(a, float), np.asarray(b, float))[0, 1])
 
 
-def _overrides(pairs: list[str]) -> dict[str, Any]:
+def parse_overrides(pairs: list[str]) -> dict[str, Any]:
     values: dict[str, Any] = {}
     for pair in pairs:
         key, _, text = pair.partition("=")
@@ -72,7 +72,7 @@ def main() -> None:
     args = parser.parse_args()
 
     preset = get_preset(args.env, args.preset)
-    overrides = _overrides(args.reward_training)
+    overrides = parse_overrides(args.reward_training)
     job = Job(
         args.env,
         args.method,
