@@ -27,16 +27,18 @@ import contextlib
 import math
 
 import numpy as np
+import torch
 
-from benchmarks.diagnose_reward_fit import parse_overrides
 from trainer.bench.job import generated_demonstrations, job_loop, job_setup, seed_job
 from trainer.bench.methods import get_method
 from trainer.bench.presets import get_preset
 from trainer.bench.runner import Job
+from trainer.config import parse_assignments
 from trainer.envs.cliff_walking import GOAL_CELL, N_COLS, N_ROWS, START_CELL, transition
+from trainer.envs.defaults import ENV_DEFAULTS
 from trainer.envs.ref import EnvRef
 from trainer.loop import LeopardLoop
-from trainer.reward_net import RewardNet
+from trainer.reward_net import RewardNet, TransitionBatch
 from trainer.reward_wrapper import learnt_rewards
 from trainer.types import Trajectory
 
@@ -60,14 +62,15 @@ def _grid_moves(absorbing_goal: bool) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _learnt_move_rewards(model: RewardNet, next_cell: np.ndarray) -> np.ndarray:
-    """``[cells, actions]`` learnt reward of every move, one transition each."""
+    """``[cells, actions]`` learnt reward of every move, all in one forward pass."""
     cells, actions = np.indices(next_cell.shape)
-    return np.array(
-        [
-            learnt_rewards(model, Trajectory(np.array([c, n]), np.array([a])))[0]
-            for c, a, n in zip(cells.ravel(), actions.ravel(), next_cell.ravel(), strict=True)
-        ]
-    ).reshape(next_cell.shape)
+    moves = [
+        Trajectory(np.array([c, n]), np.array([a]))
+        for c, a, n in zip(cells.ravel(), actions.ravel(), next_cell.ravel(), strict=True)
+    ]
+    with torch.no_grad():
+        rewards = model.batch_rewards(TransitionBatch.from_trajectories(moves))
+    return rewards.cpu().numpy().reshape(next_cell.shape)
 
 
 def optimal_policy_true_return(
@@ -113,7 +116,7 @@ def main() -> None:
     args = parser.parse_args()
 
     preset = get_preset(ENV, args.preset)
-    overrides = parse_overrides(args.reward_training)
+    overrides = parse_assignments(args.reward_training, flag="--reward-training")
     settings = preset.job_settings(EnvRef(ENV), overrides)
     job = Job(ENV, args.method, args.seed, preset.budget, demos_dir=args.demos, **settings)
     seed_job(job)
@@ -141,18 +144,16 @@ def _report(loop: LeopardLoop, args: argparse.Namespace, *, absorbing_goal: bool
     model = loop.parts.reward_model
     next_cell, true = _grid_moves(absorbing_goal)
     learnt = _learnt_move_rewards(model, next_cell)
-    total, on_goal = optimal_policy_true_return(learnt, true, next_cell, horizon=250)
+    horizon = ENV_DEFAULTS[ENV].horizon
+    total, on_goal = optimal_policy_true_return(learnt, true, next_cell, horizon=horizon)
     print(f"{args.method} seed {args.seed}, reward model {args.iterations}, {args.reward_training}")
     print(f"optimal policy of the learnt reward: true return {total:.0f}, {on_goal} steps on goal")
     _print_grid("learnt reward of each cell's best move:", learnt.max(axis=1), "6.2f")
-    newest = [
-        t
-        for t, i in zip(loop.pool, loop.state.pool_iterations, strict=True)
-        if i == loop.iteration - 1
-    ]
+    newest = loop.newest_rollouts()
     _print_grid("agent pool's visits per cell, thousands:", _visits(loop.pool) / 1000, "6.1f")
-    busiest = int(_visits(newest).argmax())
-    share = _visits(newest)[busiest] / max(1, sum(len(t.actions) for t in newest))
+    newest_visits = _visits(newest)
+    busiest = int(newest_visits.argmax())
+    share = newest_visits[busiest] / max(1, sum(len(t.actions) for t in newest))
     print(f"newest agent: {share:.0%} of its steps on cell {busiest} {divmod(busiest, N_COLS)}")
     positives = loop.source.demonstrations().positives
     if get_method(args.method).loss == "leopard" and positives and newest:

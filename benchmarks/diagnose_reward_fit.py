@@ -32,6 +32,7 @@ import numpy as np
 from trainer.bench.job import generated_demonstrations, job_loop, job_setup, seed_job
 from trainer.bench.presets import get_preset
 from trainer.bench.runner import Job
+from trainer.config import parse_assignments
 from trainer.envs.ref import EnvRef
 from trainer.loop import LeopardLoop
 from trainer.reward_training import RewardTrainingResult
@@ -53,14 +54,6 @@ def _pearson(a: Sequence[float] | np.ndarray, b: Sequence[float] | np.ndarray) -
     return float(np.corrcoef(np.asarray(a, float), np.asarray(b, float))[0, 1])
 
 
-def parse_overrides(pairs: list[str]) -> dict[str, Any]:
-    values: dict[str, Any] = {}
-    for pair in pairs:
-        key, _, text = pair.partition("=")
-        values[key] = float(text) if "." in text else int(text)
-    return values
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--env", default="leopard/HalfCheetah-v4")
@@ -72,7 +65,7 @@ def main() -> None:
     args = parser.parse_args()
 
     preset = get_preset(args.env, args.preset)
-    overrides = parse_overrides(args.reward_training)
+    overrides = parse_assignments(args.reward_training, flag="--reward-training")
     job = Job(
         args.env,
         args.method,

@@ -340,7 +340,7 @@ class LeopardLoop:
             reward_scale=self._reward_scale(),
         )
 
-    def _newest_rollouts(self) -> list[Trajectory]:
+    def newest_rollouts(self) -> list[Trajectory]:
         """The rollouts of the phase before this iteration."""
         newest = self.iteration - 1
         return [
@@ -351,7 +351,7 @@ class LeopardLoop:
         """`LoopConfig.agent_reward_std`'s factor, over the newest rollouts."""
         if self.config.agent_reward_std is None:
             return 1.0
-        rollouts = self._newest_rollouts()
+        rollouts = self.newest_rollouts()
         return agent_reward_scale(self.parts.reward_model, rollouts, self.config.agent_reward_std)
 
     def paid_reward(self) -> TransitionReward:
@@ -362,7 +362,7 @@ class LeopardLoop:
         if config.exploration_bonus == 0:
             return model
         weight = bonus_weight(config.exploration_bonus, config.exploration_decay, self.iteration)
-        return OptimisticReward(model, weight, member_offsets(model, self._newest_rollouts()))
+        return OptimisticReward(model, weight, member_offsets(model, self.newest_rollouts()))
 
     def _train_agent(self, phase: AgentPhase) -> None:
         """TrainAgent up to the phase's target step count, or until ``stop``."""
