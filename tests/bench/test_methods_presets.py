@@ -39,6 +39,14 @@ def test_registry_holds_every_method_of_the_brief() -> None:
     assert expected <= set(METHODS)
 
 
+def test_a_scaled_ensemble_keeps_its_members_and_queries() -> None:
+    scaled = METHODS["leopard-prefs-pos-newest-scaled"]
+    plain = METHODS["leopard-prefs-pos-newest"]
+    assert (scaled.ensemble_size, scaled.query_selection) == (plain.ensemble_size, "newest")
+    assert scaled.ensemble_size > 1
+    assert plain.agent_reward_std is None and scaled.agent_reward_std is not None
+
+
 @pytest.mark.parametrize(
     ("method", "amounts"),
     [

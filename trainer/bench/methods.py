@@ -152,7 +152,16 @@ EARLY: Mapping[str, Any] = {"agent_below_positives_until": 1}
 # The "-scaled" rows' agent_reward_std, fixed before any of them ran: unit per-step spread, the
 # scale of the MuJoCo envs' true rewards over random rollouts (Ant 0.67).
 AGENT_REWARD_STD = 1.0
-SCALED_BASES = ("leopard-prefs", "leopard-pos", "leopard-prefs-pos", "ailp", "ailp-pos")
+# The ensemble with the paper's queries is scaled too (issue 21): it is LEOPARD's best
+# paper-literal CliffWalking row, and the MuJoCo envs need the scale.
+SCALED_BASES = (
+    "leopard-prefs",
+    "leopard-pos",
+    "leopard-prefs-pos",
+    "leopard-prefs-pos-newest",
+    "ailp",
+    "ailp-pos",
+)
 ACTIVE_ENSEMBLE = 5  # members of the active-query rows' reward model
 ACTIVE_STRATEGIES: tuple[QueryStrategy, ...] = get_args(QueryStrategy)
 # The "-explore" rows' exploration bonus, fixed before any of them ran: one standard deviation
