@@ -127,7 +127,8 @@ def gradient_steps(
         if not getattr(loss_fn, "trains_members", False):
             raise ValueError(
                 f"{type(loss_fn).__name__} trains a single reward model; an ensemble "
-                f"(ensemble_size {model.n_members}) needs the LEOPARD loss"
+                f"(ensemble_size {model.n_members}) needs a loss that trains each member on its "
+                "bootstrap (LEOPARD's or AILP's)"
             )
         bootstrap = Bootstrap.draw(dataset, model.n_members, rng)
     trained = [p for p in model.parameters() if p.requires_grad]  # not the fixed priors

@@ -47,6 +47,15 @@ def test_a_scaled_ensemble_keeps_its_members_and_queries() -> None:
     assert plain.agent_reward_std is None and scaled.agent_reward_std is not None
 
 
+@pytest.mark.parametrize("name", ["ailp-ensemble", "ailp-ensemble-scaled"])
+def test_ailps_ensemble_is_leopards_ensemble_with_ailps_loss(name: str) -> None:
+    leopard = METHODS[name.replace("ailp-ensemble", "leopard-prefs-pos-newest")]
+    ailp = METHODS[name]
+    assert (ailp.loss, leopard.loss) == ("ailp", "leopard")
+    same = ("mix", "ensemble_size", "query_selection", "agent_reward_std", "epochs")
+    assert [getattr(ailp, f) for f in same] == [getattr(leopard, f) for f in same]
+
+
 @pytest.mark.parametrize(
     ("method", "amounts"),
     [

@@ -2,16 +2,19 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import gymnasium as gym
 import numpy as np
 import pytest
 import torch
 
 import trainer.envs  # noqa: F401  (registers the leopard envs)
+from trainer.baselines.ailp import AilpLoss
 from trainer.config import RewardNetConfig, RewardTrainingConfig
 from trainer.dataset import Bootstrap, FeedbackBatch, FeedbackDataset
 from trainer.envs.ref import EnvRef
-from trainer.leopard_loss import LeopardLoss
+from trainer.leopard_loss import LeopardLoss, LossFactory
 from trainer.parts import seeded_vec_env
 from trainer.reward_net import EnsembleLinear, RewardNet, member_fragment_returns
 from trainer.reward_training import train_reward_model
@@ -129,7 +132,34 @@ def test_a_members_loss_is_the_single_models_loss_on_its_resample() -> None:
     torch.testing.assert_close(both, torch.stack(alone).mean())
 
 
-def test_members_started_alike_end_apart_on_their_bootstraps() -> None:
+def test_an_ailp_members_loss_is_the_single_models_loss_on_its_resample() -> None:
+    rng = np.random.default_rng(3)
+    dataset = _preference_dataset(rng, n_prefs=3)
+    dataset = replace(dataset, positives=tuple(_trajectory(rng) for _ in range(3)))
+    ensemble = RewardNet(OBS, ACT, RewardNetConfig(ensemble_size=2))
+    three, empty = np.arange(3, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    multiplicity = {
+        "positive": np.array([[2.0, 1.0, 0.0], [0.0, 0.0, 3.0]]),
+        "negative": np.zeros((2, 0)),
+        "agent": np.array([[1.0] * 6, [0.0, 2.0, 0.0, 2.0, 1.0, 1.0]]),
+        "preferences": np.array([[2.0, 1.0, 0.0], [0.0, 1.0, 2.0]]),
+    }
+    weighted = FeedbackBatch(three, empty, np.arange(6), three, member_weights=multiplicity)
+    loss = AilpLoss(dataset, RewardTrainingConfig())
+    alone = []
+    for k in range(2):
+        # Member k's resample: each item repeated as often as its multiplicity.
+        picks = {
+            name: np.repeat(np.arange(len(m[k])), m[k].astype(int))
+            for name, m in multiplicity.items()
+        }
+        plain = FeedbackBatch(picks["positive"], empty, picks["agent"], picks["preferences"])
+        alone.append(loss(_member(ensemble, k), plain))
+    torch.testing.assert_close(loss(ensemble, weighted), torch.stack(alone).mean())
+
+
+@pytest.mark.parametrize("loss_factory", [LeopardLoss, AilpLoss])
+def test_members_started_alike_end_apart_on_their_bootstraps(loss_factory: LossFactory) -> None:
     dataset = _preference_dataset(np.random.default_rng(4), n_prefs=60)
     ensemble = RewardNet(OBS, ACT, RewardNetConfig(ensemble_size=2))
     with torch.no_grad():
@@ -138,7 +168,10 @@ def test_members_started_alike_end_apart_on_their_bootstraps() -> None:
                 layer.weight[1] = layer.weight[0]
                 layer.bias[1] = layer.bias[0]
     config = RewardTrainingConfig(convergence_window=8)
-    result = train_reward_model(ensemble, dataset, rng=np.random.default_rng(5), config=config)
+    rng = np.random.default_rng(5)
+    result = train_reward_model(
+        ensemble, dataset, rng=rng, config=config, loss_factory=loss_factory
+    )
     assert result.steps > 0
     with torch.no_grad():
         returns = member_fragment_returns(ensemble, list(dataset.agent))
@@ -160,7 +193,7 @@ def test_baseline_losses_refuse_an_ensemble() -> None:
 
     dataset = _preference_dataset(np.random.default_rng(6), n_prefs=4)
     ensemble = RewardNet(OBS, ACT, RewardNetConfig(ensemble_size=2))
-    with pytest.raises(ValueError, match="needs the LEOPARD loss"):
+    with pytest.raises(ValueError, match="needs a loss that trains each member"):
         train_reward_model(
             ensemble, dataset, rng=np.random.default_rng(0), loss_factory=BradleyTerryLoss
         )

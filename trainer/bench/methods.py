@@ -25,6 +25,10 @@ Nor the ``-scaled`` rows (``leopard-prefs-pos-scaled``, ``ailp-scaled`` ...): th
 agent paid the learnt reward rescaled to a per-step spread of `AGENT_REWARD_STD` after each fit
 (`trainer.config.LoopConfig.agent_reward_std`).
 
+Nor ``ailp-ensemble``: AILP's loss on the same reward ensemble as ``leopard-prefs-pos-newest``
+(each member on its bootstrap, the agent paid their mean), so that the ensemble's gain is
+measured for both losses.
+
 One row is not a method of the paper: ``true-reward`` trains the same agent on the env's own
 reward with no feedback (`trainer.bench.reference`), the reference the others are read against.
 """
@@ -153,7 +157,7 @@ EARLY: Mapping[str, Any] = {"agent_below_positives_until": 1}
 # scale of the MuJoCo envs' true rewards over random rollouts (Ant 0.67).
 AGENT_REWARD_STD = 1.0
 # The ensemble with the paper's queries is scaled too (issue 21): it is LEOPARD's best
-# paper-literal CliffWalking row, and the MuJoCo envs need the scale.
+# paper-literal CliffWalking row, and the MuJoCo envs need the scale; so is AILP's ensemble.
 SCALED_BASES = (
     "leopard-prefs",
     "leopard-pos",
@@ -161,6 +165,7 @@ SCALED_BASES = (
     "leopard-prefs-pos-newest",
     "ailp",
     "ailp-pos",
+    "ailp-ensemble",
 )
 ACTIVE_ENSEMBLE = 5  # members of the active-query rows' reward model
 ACTIVE_STRATEGIES: tuple[QueryStrategy, ...] = get_args(QueryStrategy)
@@ -202,6 +207,16 @@ def _registry() -> dict[str, Method]:
         Method("rlhf", "rlhf", PREFS, None, "RLHF"),
         Method("ailp", "ailp", PREFS_POS, None, "AILP"),
         Method("ailp-pos", "ailp", POS, None, "AILP"),
+        # Not AILP's: its loss on the reward ensemble of LEOPARD's ensemble rows (the paper's
+        # queries), so the two compare like for like (issue 21).
+        Method(
+            "ailp-ensemble",
+            "ailp",
+            PREFS_POS,
+            None,
+            f"AILP, ensemble of {ACTIVE_ENSEMBLE} (ours)",
+            ensemble_size=ACTIVE_ENSEMBLE,
+        ),
         # Not the paper's: positives ordered above the agent trajectories of the random
         # rollouts and the first iteration only (the value 1 was fixed before any run), for
         # demonstrations the agent may outgrow (issue 21).

@@ -33,6 +33,7 @@ BASELINE_SECTIONS: tuple[tuple[str, tuple[str, ...]], ...] = (
             "leopard-prefs-pos",
             "leopard-prefs-pos-early",
             "ailp",
+            "ailp-ensemble",
             *(f"ailp-e{e}" for e in EPOCH_SETTINGS),
             *(f"deepirl-rlhf-e{e}" for e in EPOCH_SETTINGS),
         ),
