@@ -41,7 +41,7 @@ def _mean(values: torch.Tensor, weights: torch.Tensor | None) -> torch.Tensor:
     member that counts none."""
     if weights is None:
         return values.mean(dim=-1)
-    weights = weights.to(values.dtype)
+    weights = weights.to(device=values.device, dtype=values.dtype)  # weights come from numpy
     total = weights.sum(dim=-1)
     weighted = (values * weights).sum(dim=-1) / total.clamp(min=1e-12)
     return torch.where(total > 0, weighted, 0.0)
@@ -102,9 +102,7 @@ def ailp_preference_loss(
     # over pairs is the mean over transitions.
     loss_a = F.binary_cross_entropy_with_logits(step_rewards_a, labels_a, reduction="none")
     loss_b = F.binary_cross_entropy_with_logits(step_rewards_b, 1.0 - labels_a, reduction="none")
-    return 0.5 * (
-        _mean(loss_a.mean(dim=-1), pair_weights) + _mean(loss_b.mean(dim=-1), pair_weights)
-    )
+    return 0.5 * _mean((loss_a + loss_b).mean(dim=-1), pair_weights)
 
 
 class AilpLoss:
@@ -174,5 +172,4 @@ def _step_weights(
     """``[K, steps]``: each item's bootstrap multiplicity on each of its transitions."""
     if weights is None:
         return None
-    per_item = torch.as_tensor(weights[source])
-    return per_item.repeat_interleave(transitions.lengths.to(per_item.device), dim=1)
+    return torch.as_tensor(weights[source])[:, transitions.segment]
