@@ -39,13 +39,10 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 
 
 def run(args: argparse.Namespace) -> int:
-    # Imported here so that `leopard --help` does not load viser.
+    # Imported here so that `leopard --help` does not load viser (it imports trainer.envs,
+    # which sets MuJoCo and pygame to draw off-screen).
     from webui.app import UIConfig, build_server
 
-    os.environ.setdefault("MUJOCO_GL", "egl")
-    # Clips are drawn off-screen: without this, pygame (CliffWalking, LunarLander) probes for a
-    # Wayland display on every render and logs "XDG_RUNTIME_DIR is invalid" as an error.
-    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
     # A browser that closes mid-frame leaves its threads one update to send; viser drops it and
     # warns, which is expected here, not a fault.
     warnings.filterwarnings("ignore", message="Queued a GuiUpdateMessage on a closed connection")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 
@@ -36,6 +37,26 @@ def test_importing_the_envs_loads_neither_torch_nor_sb3_and_registers_every_id()
         ]
     )
     assert result.stdout.strip() == f"[] {expected}"
+
+
+@pytest.mark.parametrize("env_id", ["leopard/CliffWalking-v0", "Pendulum-v1"])
+def test_rendering_off_screen_logs_no_display_errors(env_id: str) -> None:
+    # pygame on a machine without a display: with no SDL driver chosen it probes for one on
+    # every frame and writes "error: XDG_RUNTIME_DIR is invalid" to stderr.
+    script = (
+        "import gymnasium, trainer.envs\n"
+        f"env = gymnasium.make({env_id!r}, render_mode='rgb_array')\n"
+        "env.reset(seed=0)\n"
+        "print(env.render().shape)\n"
+    )
+    environment = {
+        k: v for k, v in os.environ.items() if k not in ("SDL_VIDEODRIVER", "XDG_RUNTIME_DIR")
+    }
+    result = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, check=True, env=environment
+    )
+    assert result.stdout.strip().endswith(", 3)")  # a frame was drawn
+    assert result.stderr == ""
 
 
 @pytest.mark.parametrize(

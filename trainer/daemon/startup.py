@@ -249,6 +249,8 @@ def main(options: DaemonOptions) -> int:
     """``leopard trainer``: check, then run until done or stopped; returns the exit code."""
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
     logging.getLogger("httpx").setLevel(logging.WARNING)  # one line per request drowns the log
+    # PyOpenGL (under MuJoCo's EGL) says at INFO that its optional accelerator is missing.
+    logging.getLogger("OpenGL").setLevel(logging.WARNING)
     stop = threading.Event()
     install_signal_handlers(stop)
     try:

@@ -25,6 +25,10 @@ from trainer.envs.spec import array_spec
 # Every frame is rendered off-screen on headless machines; MuJoCo reads this when it is first
 # imported, which happens only later, when a MuJoCo env is made.
 os.environ.setdefault("MUJOCO_GL", "egl")
+# Likewise pygame (toy-text, Box2D, classic control): without a display it probes for Wayland on
+# every render and logs "XDG_RUNTIME_DIR is invalid" as an error, in the trainer, the launcher
+# and the UI alike.
+os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
 _ENTRY_POINTS = {
     "leopard/CliffWalking-v0": "trainer.envs.cliff_walking:FixedHorizonCliffWalking",
