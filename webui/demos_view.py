@@ -361,8 +361,8 @@ TIER_HELP: dict[Polarity, str] = {
 
 def demo_line(demo: DemonstrationPublic) -> str:
     """Name, length, the env's return where known, and uploader of a demonstration."""
-    name = demo.note or f"Demonstration #{demo.id}"
-    parts = [f"**{name}**", f"#{demo.id}", f"{demo.length} steps"]
+    title = f"**{demo.note}** · #{demo.id}" if demo.note else f"**Demonstration #{demo.id}**"
+    parts = [title, f"{demo.length} steps"]
     if demo.true_return is not None:
         parts.append(f"env return **{demo.true_return:.1f}**")
     parts.append(f"by {demo.uploader}")
