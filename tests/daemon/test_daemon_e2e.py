@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from server.client import LeopardAPIError, LeopardClient
 from server.schemas import FeedbackItem
 from tests.daemon.support import (
     ENV,
@@ -82,6 +83,14 @@ def strict_answers(
     return out
 
 
+def answers_needed(trainer: LeopardClient) -> int | None:
+    """What the run says it still needs; None before it exists."""
+    try:
+        return trainer.get_run("e2e").answers_needed
+    except LeopardAPIError:
+        return None
+
+
 def test_feedback_given_between_iterations_is_used_in_the_next(
     server: ServerProcess, tmp_path: Path, daemons: Daemons
 ) -> None:
@@ -97,7 +106,12 @@ def test_feedback_given_between_iterations_is_used_in_the_next(
         "3",
     )
     daemon = daemons.start(command, tmp_path / "daemon.log")
-    answer_queries(labeller, ["a", "b", "equal"])
+    trainer = server.client("trainer")
+    # The run tells people how many answers it still needs, and the count drops as they come.
+    wait_for(lambda: answers_needed(trainer) == 3, timeout=90, what="3 answers needed")
+    answer_queries(labeller, ["a"])
+    wait_for(lambda: answers_needed(trainer) == 2, timeout=30, what="2 answers needed")
+    answer_queries(labeller, ["b", "equal"])
     first = wait_for(
         lambda: (tmp_path / "runs/e2e/orderings/iteration-0001.json").exists(),
         timeout=90,

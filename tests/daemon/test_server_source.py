@@ -106,6 +106,9 @@ def test_the_source_waits_for_answers_and_maps_them_onto_the_pool(
     phases = [s.phase for s in published]
     assert phases[:2] == ["creating_queries", "waiting_for_feedback"]
     assert published[-1].progress == 1.0
+    needed = [s.answers_needed for s in published if s.answers_needed is not None]
+    assert needed[0] == 3 and needed[-1] == 0
+    assert needed == sorted(needed, reverse=True)
     assert source.delivered == 3
 
 
@@ -119,7 +122,7 @@ def test_waiting_ends_on_stop(module_server: ServerProcess) -> None:
             policy=WaitPolicy(min_answers=10_000, poll_seconds=0.05),
             answers_before=0,
             since=0.0,
-            progress=lambda fraction, line: None,
+            progress=lambda fraction, line, needed: None,
         )
 
 
@@ -131,7 +134,7 @@ def test_the_schedule_proceeds_without_answers(module_server: ServerProcess) -> 
         policy=WaitPolicy(mode="schedule", interval_seconds=3, poll_seconds=0.01),
         answers_before=0,
         since=0.0,
-        progress=lambda fraction, line: seen.append(line),
+        progress=lambda fraction, line, needed: seen.append(line),
         clock=lambda: float(next(ticks)),
     )
     assert seen == [

@@ -47,6 +47,22 @@ def test_phases_go_out_at_once_and_progress_is_throttled() -> None:
     ]
 
 
+def test_a_new_count_of_answers_needed_goes_out_at_once_and_a_new_phase_clears_it() -> None:
+    server, clock = Server(), Clock()
+    reporter = StatusReporter(server, show_bar=False, min_interval=1.0, clock=clock)
+    reporter.phase("waiting_for_feedback", iteration=1)
+    reporter.progress(0.0, answers_needed=3)
+    reporter.progress(0.0, answers_needed=3)  # the same count within the interval: held back
+    reporter.progress(1 / 3, answers_needed=2)
+    reporter.phase("training_reward", iteration=1)
+    assert [(s.phase, s.answers_needed) for s in server.published] == [
+        ("waiting_for_feedback", None),
+        ("waiting_for_feedback", 3),
+        ("waiting_for_feedback", 2),
+        ("training_reward", None),
+    ]
+
+
 def test_a_failed_publish_does_not_raise_and_the_next_one_catches_up() -> None:
     server, clock = Server(), Clock()
     reporter = StatusReporter(server, show_bar=False, clock=clock)

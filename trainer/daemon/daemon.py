@@ -350,6 +350,7 @@ def run_daemon(ready: Prepared, stop: threading.Event) -> int:
             progress=status.progress,
             metrics=status.metrics,
             checkpoint=status.checkpoint,
+            answers_needed=status.answers_needed,
         )
 
     status = StatusReporter(

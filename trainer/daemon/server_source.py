@@ -37,7 +37,7 @@ if TYPE_CHECKING:  # trainer.query_selection imports torch: not before the start
 
 T = TypeVar("T")
 FragmentOnServer = tuple[int, int, int]  # (trajectory id, start, length)
-Progress = Callable[[float, str], None]
+Progress = Callable[[float, str, int | None], None]
 PairScorer = Callable[[Sequence[Trajectory], Sequence["Pair"]], Sequence[float]]
 
 logger = logging.getLogger(__name__)
@@ -211,7 +211,8 @@ class ServerFeedback:
             policy: "answers" (at least K answers beyond ``answers_before``) or "schedule".
             answers_before: ledger answers already handed to the loop; the rest are new.
             since: wall-clock time the queries went out (for "schedule").
-            progress: called with the fraction done and a line for the status.
+            progress: called with the fraction done, a line for the status and the answers
+                still needed (None on a schedule).
             clock: wall clock in seconds.
 
         Raises:
@@ -223,13 +224,13 @@ class ServerFeedback:
             if policy.mode == "answers":
                 wanted = policy.min_answers
                 fraction = 1.0 if wanted == 0 else min(new / wanted, 1.0)
-                progress(fraction, f"{new}/{wanted} answers")
+                progress(fraction, f"{new}/{wanted} answers", max(wanted - new, 0))
                 if new >= wanted:
                     return
             else:
                 waited = clock() - since
                 fraction = 1.0 if policy.interval_seconds == 0 else waited / policy.interval_seconds
-                progress(min(fraction, 1.0), f"{new} answers, {waited:.0f}s waited")
+                progress(min(fraction, 1.0), f"{new} answers, {waited:.0f}s waited", None)
                 if waited >= policy.interval_seconds:
                     return
             if self.stop.wait(policy.poll_seconds):
@@ -306,7 +307,9 @@ class ServerFeedbackSource:
             policy=self.wait,
             answers_before=self.delivered,
             since=time.time(),
-            progress=lambda fraction, line: self.status.progress(fraction, message=line),
+            progress=lambda fraction, line, needed: self.status.progress(
+                fraction, message=line, answers_needed=needed
+            ),
         )
         self._pulled = True
         waiting = [p for p in self.ledger.preferences[self.delivered :] if p.choice != RETRACTED]

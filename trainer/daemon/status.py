@@ -45,6 +45,8 @@ class RunStatus:
         iteration: current iteration (0 = initial random rollouts).
         progress: fraction of the phase done, in [0, 1].
         message: one human line for the terminal (e.g. "3/8 answers").
+        answers_needed: while waiting for feedback, the answers still wanted before the next
+            iteration (None: not waiting, or waiting on a schedule rather than a count).
         metrics: the run's metrics history, one flat record per iteration or reward-model
             evaluation (the runs API replaces the whole history on every PUT).
         checkpoint: name of the latest complete checkpoint, if any.
@@ -54,6 +56,7 @@ class RunStatus:
     iteration: int = 0
     progress: float = 0.0
     message: str = ""
+    answers_needed: int | None = None
     metrics: tuple[Mapping[str, Any], ...] = ()
     checkpoint: str | None = None
 
@@ -62,6 +65,8 @@ class RunStatus:
             raise ValueError(f"progress must lie in [0, 1], got {self.progress}")
         if self.iteration < 0:
             raise ValueError(f"iteration must be >= 0, got {self.iteration}")
+        if self.answers_needed is not None and self.answers_needed < 0:
+            raise ValueError(f"answers_needed must be >= 0, got {self.answers_needed}")
 
 
 Publish = Callable[[RunStatus], None]
@@ -105,20 +110,31 @@ class StatusReporter:
     def phase(self, phase: Activity, *, iteration: int, message: str = "") -> None:
         """Enter a new phase (progress restarts at 0) and publish it at once."""
         self.status = replace(
-            self.status, phase=phase, iteration=iteration, progress=0.0, message=message
+            self.status,
+            phase=phase,
+            iteration=iteration,
+            progress=0.0,
+            message=message,
+            answers_needed=None,
         )
         self._new_bar()
         self._send(force=True)
 
-    def progress(self, fraction: float, *, message: str = "") -> None:
-        """Progress within the current phase, in [0, 1]; published at most every interval."""
+    def progress(
+        self, fraction: float, *, message: str = "", answers_needed: int | None = None
+    ) -> None:
+        """Progress within the current phase, in [0, 1]; published at most every interval,
+        except that a new ``answers_needed`` goes out at once (people watch it drop)."""
         fraction = min(max(fraction, 0.0), 1.0)
-        self.status = replace(self.status, progress=fraction, message=message)
+        changed = answers_needed != self.status.answers_needed
+        self.status = replace(
+            self.status, progress=fraction, message=message, answers_needed=answers_needed
+        )
         if self._bar is not None:
             self._bar.n = round(1000 * fraction)
             self._bar.set_postfix_str(message, refresh=False)
             self._bar.refresh()
-        self._send(force=False)
+        self._send(force=changed)
 
     def checkpointed(self, name: str) -> None:
         """Record the latest complete checkpoint."""
