@@ -11,7 +11,9 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import socket
 import sys
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -228,6 +230,28 @@ def server_healthy(url: str) -> bool:
         return False
 
 
+def port_problem(host: str, ports: Mapping[str, int]) -> str | None:
+    """Why the server or the UI could not listen on its port (``ports``: flag -> port), or
+    None. Without this check a port held by another program (an earlier `up` still running)
+    shows up later as a misleading error of whichever child first reaches that program."""
+    if len(set(ports.values())) < len(ports):
+        return f"{' and '.join(ports)} must differ, got {sorted(ports.values())}"
+    for flag, port in ports.items():
+        try:
+            family, kind, proto, _name, address = socket.getaddrinfo(
+                host, port, type=socket.SOCK_STREAM
+            )[0]
+            with socket.socket(family, kind, proto) as probe:
+                probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as uvicorn does
+                probe.bind(address)
+        except OSError as error:
+            return (
+                f"cannot listen on {host}:{port} ({flag}): {error.strerror or error}; is another "
+                f"`leopard up` or server running there? Stop it or pass another {flag}"
+            )
+    return None
+
+
 def checked_env_name(args: argparse.Namespace) -> str:
     """Make the trainer's start-up checks that need no server (env, flags, budget) here, so a
     mistake stops everything before it starts; returns the env's name on the server.
@@ -262,6 +286,10 @@ def run(args: argparse.Namespace) -> int:
         env_name = checked_env_name(args)
     except (StartupError, ConfigError) as error:
         print(f"leopard up: error: {error}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    problem = port_problem(args.host, {"--port": args.port, "--ui-port": args.ui_port})
+    if problem is not None:
+        print(f"leopard up: error: {problem}", file=sys.stderr)
         return EXIT_BAD_INPUT
     args.data_dir.mkdir(parents=True, exist_ok=True)
     db_url = database_url(args)

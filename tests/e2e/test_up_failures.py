@@ -15,6 +15,7 @@ import json
 import os
 import random
 import signal
+import socket
 import sqlite3
 import subprocess
 import sys
@@ -148,6 +149,7 @@ def recorded_trajectories(data_dir: Path) -> Counter[str]:
         ("unknown dialect", ["--db", "nosuchdialect://x/y"], "'nosuchdialect'"),
         ("PostgreSQL away", ["--db", "postgresql+psycopg://u:p@127.0.0.1:{port}/db"], "refused"),
         ("bad flag", ["--wait-min-answers", "-1"], "command line: wait.min_answers"),
+        ("one port for two", ["--port", "8765", "--ui-port", "8765"], "must differ"),
     ],
 )
 def test_bad_input_stops_everything_with_one_line_and_exit_2(
@@ -163,6 +165,24 @@ def test_bad_input_stops_everything_with_one_line_and_exit_2(
     assert "restarting" not in stack.log.read_text()  # bad input is not retried
     assert stack.pid("ui") is None  # nothing started after the one that failed
     assert not any(alive(pid) for pid in stack.pids())
+
+
+@pytest.mark.parametrize("flag", ["--port", "--ui-port"])
+def test_a_port_in_use_stops_everything_with_one_line_naming_it(
+    tmp_path: Path, stacks: list[Up], flag: str
+) -> None:
+    """As when an earlier `up` still runs: the second must not start children that would talk
+    to the first one's server."""
+    with socket.create_server(("127.0.0.1", 0)) as holder:
+        port = holder.getsockname()[1]
+        stack = Up(tmp_path / "data", flag, str(port))
+        stacks.append(stack)
+        code, err = stack.finish()
+    assert code == 2, err
+    (line,) = err.strip().splitlines()
+    assert line.startswith(f"leopard up: error: cannot listen on 127.0.0.1:{port} ({flag})")
+    assert "already in use" in line and f"pass another {flag}" in line
+    assert stack.pid("server") is None and stack.pid("trainer") is None
 
 
 def test_a_trainer_refusing_to_start_stops_the_launcher_at_once(
