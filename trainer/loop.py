@@ -185,6 +185,8 @@ class LeopardLoop:
             ``config.reward_training``); the baselines pass their own.
         callback: called as ``callback(event, loop)`` after each event.
         agent_callback: passed to every ``agent.learn`` (e.g. a progress bar).
+        rollout_progress: called as ``rollout_progress(steps_done, steps)`` during the random
+            rollouts (`trainer.rollout.collect_trajectories`).
         stop: once set, the current phase ends early with `StopRequested`.
     """
 
@@ -198,6 +200,7 @@ class LeopardLoop:
         reward_trainer: RewardTrainer | None = None,
         callback: Callable[[LoopEvent, LeopardLoop], None] | None = None,
         agent_callback: BaseCallback | None = None,
+        rollout_progress: Callable[[int, int], None] | None = None,
         stop: threading.Event | None = None,
     ) -> None:
         self.config = config
@@ -207,6 +210,7 @@ class LeopardLoop:
         self.reward_trainer = reward_trainer or stopping_rule_trainer(config.reward_training)
         self.callback = callback
         self.agent_callback = agent_callback
+        self.rollout_progress = rollout_progress
         self.stop = stop or threading.Event()
         self.state = LoopState()
         self.reports: list[IterationReport] = []
@@ -255,7 +259,9 @@ class LeopardLoop:
         if self.config.first_phase == "novelty":
             episodes = self._novelty_phase(steps)
         else:
-            episodes = collect_trajectories(venv, None, steps, rng=self.rng, stop=self.stop)
+            episodes = collect_trajectories(
+                venv, None, steps, rng=self.rng, stop=self.stop, progress=self.rollout_progress
+            )
             self.parts.recorder.pop_completed()  # the same episodes, already returned above
         self.state.new_trajectories = episodes
         self.state.started = True

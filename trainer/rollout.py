@@ -15,6 +15,7 @@ state.
 from __future__ import annotations
 
 import threading
+from collections.abc import Callable
 from typing import Any
 
 import gymnasium as gym
@@ -168,6 +169,7 @@ def collect_trajectories(
     deterministic: bool = False,
     rng: np.random.Generator | None = None,
     stop: threading.Event | None = None,
+    progress: Callable[[int, int], None] | None = None,
 ) -> list[Trajectory]:
     """Reset ``venv`` and run ``policy`` for about ``n_steps`` environment steps.
 
@@ -179,6 +181,8 @@ def collect_trajectories(
         deterministic: use the policy's deterministic action.
         rng: draws the random actions (required when ``policy`` is None).
         stop: once set, collection ends with `StopRequested` (nothing is returned).
+        progress: called as ``progress(steps_done, steps)`` about every 1% of the steps and
+            at the end (a long first phase shows how far it is).
 
     Returns:
         The completed episodes, in the order they finished; unfinished ones are dropped.
@@ -191,7 +195,9 @@ def collect_trajectories(
     observations = venv.reset()
     recorder.on_reset(observations, _reset_infos(venv))
     finished: list[Trajectory] = []
-    for _ in range(-(-n_steps // venv.num_envs)):
+    vector_steps = -(-n_steps // venv.num_envs)
+    report_every = max(vector_steps // 100, 1)
+    for step in range(1, vector_steps + 1):
         if stop is not None and stop.is_set():
             raise StopRequested("stopped during rollouts")
         if policy is None:
@@ -203,4 +209,6 @@ def collect_trajectories(
         finished += recorder.on_step(
             actions, observations, rewards, dones, infos, _reset_infos(venv)
         )
+        if progress is not None and (step % report_every == 0 or step == vector_steps):
+            progress(step * venv.num_envs, vector_steps * venv.num_envs)
     return finished

@@ -85,8 +85,9 @@ def trainer_text(run: RunPublic | None) -> str:
     where = f"Run **{run.name}** (`{run.env}`), iteration **{run.iteration}**"
     if run.phase in FINISHED_PHASES:
         return f"{where}: **the run has {run.phase}**; it will send no more pairs."
-    doing = run.message or run.phase.replace("_", " ")
-    line = f"{where}: the trainer is *{doing}*"
+    line = f"{where}: the trainer is *{run.phase.replace('_', ' ')}*"
+    if run.message:  # how far, e.g. "1200/256000 steps" or "3/8 answers"
+        line += f" ({run.message})"
     if run.answers_needed is not None:
         if run.answers_needed > 0:
             line += f" · it needs **{run.answers_needed}** more answers before its next iteration"

@@ -273,6 +273,33 @@ def test_sigterm_stops_cleanly_and_a_server_outage_is_ridden_out(
     assert stored == [(len(loop.pool) + len(loop.new_trajectories),)]
 
 
+def test_the_random_rollouts_report_how_far_they_are(
+    server: ServerProcess, tmp_path: Path, daemons: Daemons
+) -> None:
+    """A long first phase (a million random steps) shows its steps on the runs API, so the
+    page can say how far the cold start is; SIGTERM still stops it part way."""
+    command = trainer_command(
+        server.url, server.tokens["trainer"], tmp_path, *TINY, "--rollout-steps", "3000000"
+    )
+    trainer = server.client("trainer")
+    daemon = daemons.start(command, tmp_path / "daemon.log")
+
+    def part_way() -> str | None:
+        try:
+            run = trainer.get_run("e2e")
+        except LeopardAPIError:
+            return None
+        started = run.phase == "rolling_out" and 0 < run.progress < 1
+        return run.message if started else None
+
+    message = wait_for(part_way, timeout=60, what="progress through the random rollouts")
+    done, steps = (int(n) for n in message.removesuffix(" steps").split("/"))
+    assert steps == 1_000_000 and 0 < done < steps
+    daemon.process.send_signal(signal.SIGTERM)
+    assert daemon.wait(timeout=30) == 0, daemon.output()
+    assert run_phase(trainer, "e2e") == ("stopped", 0)
+
+
 @pytest.mark.parametrize(
     ("case", "expected"),
     [

@@ -58,7 +58,11 @@ def test_repeated_uploads_and_queries_return_the_stored_ones(module_server: Serv
     source = connection(module_server, "dedup")
     trajectories = [walk(0), walk(1)]
     ids = source.upload_trajectories(trajectories, iteration=0)
-    assert source.upload_trajectories(trajectories, iteration=0) == ids
+    uploaded: list[tuple[int, int]] = []
+    again = source.upload_trajectories(
+        trajectories, iteration=0, progress=lambda *count: uploaded.append(count)
+    )
+    assert again == ids and uploaded == [(1, 2), (2, 2)]
     pairs = [((ids[0], 0, 4), (ids[1], 2, 4)), ((ids[1], 0, 4), (ids[0], 5, 4))]
     queries = source.create_queries(pairs, iteration=1)
     assert source.create_queries(pairs, iteration=1) == queries

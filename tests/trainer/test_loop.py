@@ -56,16 +56,19 @@ def test_short_leopard_run_beats_the_random_policy_clearly() -> None:
         step_rewards=preference_rewards_for(EnvRef(CLIFF)),
     )
     phases: list[str] = []
+    rolled: list[tuple[int, int]] = []
     loop = LeopardLoop(
         config,
         source,
         build_loop_parts(EnvRef(CLIFF), config),
         rng=np.random.default_rng(2),
         callback=lambda event, _: phases.append(event),
+        rollout_progress=lambda *steps: rolled.append(steps),
     )
     reports = loop.run()
 
     assert phases == ["random_rollouts"] + ["preferences", "reward_model", "agent"] * 4
+    assert rolled[-1] == (config.steps_per_iteration, config.steps_per_iteration)
     assert [r.iteration for r in reports] == [1, 2, 3, 4]
     assert all(r.reward_training.steps > 0 for r in reports)
     last = reports[-1]

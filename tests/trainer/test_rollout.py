@@ -29,6 +29,19 @@ def test_random_rollouts_record_full_episodes_with_true_rewards() -> None:
         np.testing.assert_array_equal(episode.rewards, true)  # consistent dynamics + reward
 
 
+def test_random_rollouts_report_their_steps_about_every_percent() -> None:
+    venv = seeded_vec_env(EnvRef(CLIFF), 2, 0)
+    seen: list[tuple[int, int]] = []
+    collect_trajectories(
+        venv, None, 2001, rng=np.random.default_rng(0), progress=lambda *p: seen.append(p)
+    )
+    # 2001 steps over 2 envs round up to 1001 vector steps: 2002 env steps in all.
+    assert {steps for _, steps in seen} == {2002}
+    done = [d for d, _ in seen]
+    assert done == sorted(set(done)) and done[-1] == 2002
+    assert 100 <= len(seen) <= 101
+
+
 def test_lunar_lander_records_its_seed_constant() -> None:
     venv = seeded_vec_env(EnvRef("leopard/LunarLander-v0"), 1, 5)
     (episode,) = collect_trajectories(venv, None, 250, rng=np.random.default_rng(0))

@@ -48,6 +48,9 @@ def test_trainer_line_says_what_it_does_and_needs() -> None:
     assert "collecting answers" in line and "**6** more answers" in line
     assert "has the answers it needs" in trainer_text(run("r", answers_needed=0))
     assert "training reward" in trainer_text(run("r", phase="training_reward"))
+    # How far goes beside what it does, which stays named.
+    cold = trainer_text(run("r", phase="rolling_out", message="12000/256000 steps"))
+    assert "*rolling out* (12000/256000 steps)" in cold
 
 
 def test_a_finished_run_says_so_instead_of_promising_pairs() -> None:

@@ -68,8 +68,13 @@ class AgentProgress(BaseCallback):
 
     def _on_step(self) -> bool:
         done = self.steps - max(self.target() - self.model.num_timesteps, 0)
-        self.status.progress(done / self.steps, message=f"{done}/{self.steps} steps")
+        report_steps(self.status, done, self.steps)
         return True
+
+
+def report_steps(status: StatusReporter, done: int, steps: int) -> None:
+    """Progress through a phase of ``steps`` env steps (agent training, random rollouts)."""
+    status.progress(done / steps, message=f"{done}/{steps} steps")
 
 
 class TrainerDaemon:
@@ -138,6 +143,7 @@ class TrainerDaemon:
             rng=np.random.default_rng(config.seed),
             callback=self._on_event,
             agent_callback=AgentProgress(status, config.steps_per_iteration, self._agent_target),
+            rollout_progress=lambda done, steps: report_steps(status, done, steps),
             stop=stop,
         )
         if latest is not None:
@@ -188,6 +194,9 @@ class TrainerDaemon:
             self.loop.new_trajectories,
             iteration=self.loop.iteration,
             checkpoint=None if latest is None else latest.path.name,
+            progress=lambda done, total: self.status.progress(
+                done / total, message=f"{done}/{total} trajectories"
+            ),
         )
 
     # -- what is recorded --------------------------------------------------------------------
@@ -350,6 +359,7 @@ def run_daemon(ready: Prepared, stop: threading.Event) -> int:
             progress=status.progress,
             metrics=status.metrics,
             checkpoint=status.checkpoint,
+            message=status.message or None,
             answers_needed=status.answers_needed,
         )
 

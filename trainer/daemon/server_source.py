@@ -80,9 +80,15 @@ class ServerFeedback:
         return call_with_retry(request, policy=self.retry, rng=self.rng, stop=self.stop, what=what)
 
     def upload_trajectories(
-        self, trajectories: Sequence[Trajectory], *, iteration: int, checkpoint: str | None = None
+        self,
+        trajectories: Sequence[Trajectory],
+        *,
+        iteration: int,
+        checkpoint: str | None = None,
+        progress: Callable[[int, int], None] | None = None,
     ) -> list[int]:
-        """Upload one iteration's rollouts; returns their server ids in order."""
+        """Upload one iteration's rollouts; returns their server ids in order.
+        ``progress(uploaded, total)`` follows each upload (a first phase may hold thousands)."""
 
         def upload(index: int, trajectory: Trajectory) -> int:
             public = self.client.upload_trajectory(
@@ -95,10 +101,12 @@ class ServerFeedback:
             )
             return public.id
 
-        return [
-            self.call("trajectory upload", functools.partial(upload, index, trajectory))
-            for index, trajectory in enumerate(trajectories)
-        ]
+        ids = []
+        for index, trajectory in enumerate(trajectories):
+            ids.append(self.call("trajectory upload", functools.partial(upload, index, trajectory)))
+            if progress is not None:
+                progress(index + 1, len(trajectories))
+        return ids
 
     def create_queries(
         self,
