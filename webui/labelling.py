@@ -287,7 +287,8 @@ class LabellingView:
         if pair is None:
             self._set_controls_visible(False)
             empty = self.feed.empty
-            self.gui_status.content = nothing_to_label_text(self.progress) if empty else ""
+            status = nothing_to_label_text(self.progress, self.feed.task) if empty else ""
+            self.gui_status.content = status
             return
         with self.client.atomic():
             self.current = pair
@@ -356,7 +357,7 @@ class LabellingView:
                 self.chooser.update(progress)
                 self.gui_trainer.content = trainer_text(progress.run)
                 if self.current is None and self.feed.empty:
-                    self.gui_status.content = nothing_to_label_text(progress)
+                    self.gui_status.content = nothing_to_label_text(progress, self.feed.task)
             shown = self.current
             if shown is not None and shown is pair and shown.query_id in progress.recent:
                 self._answered_elsewhere(shown)

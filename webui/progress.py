@@ -96,8 +96,20 @@ def trainer_text(run: RunPublic | None) -> str:
     return line
 
 
-def nothing_to_label_text(progress: Progress | None) -> str:
-    """What to say when there is no pair to show (``progress`` None: not asked yet)."""
+def waiting_in(progress: Progress, task: tuple[str, str | None] | None) -> int:
+    """Pairs this labeller could lease now in the chosen (env, run), or anywhere (None)."""
+    if task is None:
+        return progress.waiting
+    env, run = task
+    chosen = [t for t in progress.tasks if t.env == env and run in (None, t.run)]
+    return sum(t.available for t in chosen)
+
+
+def nothing_to_label_text(
+    progress: Progress | None, task: tuple[str, str | None] | None = None
+) -> str:
+    """What to say when there is no pair to show (``progress`` None: not asked yet) in the
+    chosen ``task`` (None: any)."""
     if progress is None:  # the page's first moment: do not guess whether a trainer runs
         return "**Nothing to label yet.** Asking the server what the trainer is doing…"
     if progress.finished:
@@ -105,6 +117,13 @@ def nothing_to_label_text(progress: Progress | None) -> str:
         return (
             f"**Nothing to label: run {progress.run.name} has {progress.run.phase}.** "
             "Thank you! No more pairs will come from it."
+        )
+    waiting = waiting_in(progress, task)
+    if waiting > 0:  # pairs wait on the server; this page has not drawn one yet
+        pairs = "pair waits" if waiting == 1 else "pairs wait"
+        return (
+            f"**Getting a pair ready…** {waiting} {pairs} for you on the server; "
+            "the next one appears here as soon as its clips are drawn."
         )
     if progress.run is None:
         return (

@@ -59,6 +59,22 @@ def test_a_finished_run_says_so_instead_of_promising_pairs() -> None:
     text = nothing_to_label_text(done)
     assert "finished" in text and "appear" not in text
     assert "trainer to start" in nothing_to_label_text(Progress(answered=0, waiting=0))
+
+
+def test_pairs_waiting_on_the_server_are_not_called_nothing_to_label() -> None:
+    busy = run("r", phase="waiting_for_feedback")
+    assert "trainer is working" in nothing_to_label_text(Progress(0, 0, run=busy))
+    tasks = (
+        TaskQueue(env="a", run="r1", open=30, available=30, leased_by_others=0),
+        TaskQueue(env="b", run=None, open=2, available=2, leased_by_others=0),
+    )
+    progress = Progress(answered=0, waiting=32, run=busy, tasks=tasks)
+    text = nothing_to_label_text(progress)
+    assert "32 pairs wait" in text and "Nothing to label" not in text
+    # With a task chosen, only its pairs count.
+    assert "30 pairs wait" in nothing_to_label_text(progress, ("a", None))
+    assert "2 pairs wait" in nothing_to_label_text(progress, ("b", None))
+    assert "trainer is working" in nothing_to_label_text(progress, ("a", "r2"))
     # Before the first answer from the server the page does not claim a trainer is working.
     assert "trainer is working" not in nothing_to_label_text(None)
     assert "appear" in nothing_to_label_text(Progress(answered=0, waiting=0, run=run("r")))
