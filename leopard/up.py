@@ -53,9 +53,16 @@ def register(subparsers: Any) -> None:
         type=Path,
         help="demonstrations (from `leopard demos make`) the oracle uploads and ranks",
     )
-    parser.add_argument("--host", default="127.0.0.1", help="interface for server and UI")
-    parser.add_argument("--port", type=int, default=8000, help="server port")
-    parser.add_argument("--ui-port", type=int, default=8080, help="web UI port")
+    parser.add_argument(
+        "--host",
+        default="127.0.0.1",
+        help="interface for server and UI (default: %(default)s; 0.0.0.0 serves every "
+        "interface, and browsers not on this machine then sign in with a token of their own)",
+    )
+    parser.add_argument("--port", type=int, default=8000, help="server port (default: %(default)s)")
+    parser.add_argument(
+        "--ui-port", type=int, default=8080, help="web UI port (default: %(default)s)"
+    )
     parser.add_argument("--run", help="trainer run name (default: the trainer's)")
     parser.add_argument(
         "--config", type=Path, help="trainer config file (TOML or YAML), passed on to the trainer"
