@@ -72,6 +72,26 @@ def test_bad_flags_are_named_as_flags_before_any_request(
     assert not was_contacted(listener)
 
 
+def test_a_replay_buffer_too_big_for_the_machine_is_refused_before_any_request(
+    listener: socket.socket, tmp_path: Path
+) -> None:
+    """CarRacing's pixels in SAC's replay buffer: ten million transitions need about 550 GB.
+    Setting a smaller buffer_size under [agent] passes the check (start-up then goes on to
+    reach the server, here one that never answers)."""
+    huge, small = tmp_path / "huge.toml", tmp_path / "small.toml"
+    huge.write_text("[agent]\nbuffer_size = 10000000\n")
+    small.write_text("[agent]\nbuffer_size = 1000\n")
+    car = ["--env", "CarRacing-v3", "--wait-server-seconds", "1"]
+    line = refuse(trainer_command(url_of(listener), "token", tmp_path, *car, "--config", str(huge)))
+    assert "SAC's replay buffer of buffer_size 10000000" in line
+    assert "set a smaller buffer_size under [agent]" in line
+    assert not was_contacted(listener)
+
+    nobody = f"http://127.0.0.1:{free_port()}"
+    line = refuse(trainer_command(nobody, "token", tmp_path, *car, "--config", str(small)))
+    assert "no server answers" in line
+
+
 def test_a_run_locked_by_another_process_is_refused_before_any_request(
     listener: socket.socket, tmp_path: Path
 ) -> None:

@@ -33,6 +33,12 @@ from trainer.envs.defaults import ENV_DEFAULTS
 from trainer.envs.ref import EnvRef
 from trainer.envs.resolve import EnvError, parse_kwargs, resolve_env
 from trainer.interrupt import StopRequested
+from trainer.replay_memory import (
+    SB3_BUFFER_SIZE,
+    available_memory_bytes,
+    gigabytes,
+    transition_bytes,
+)
 from trainer.zoo import zoo_entry
 
 EXIT_BAD_START = 2
@@ -161,6 +167,7 @@ def check_settings(options: DaemonOptions) -> tuple[EnvSettings, TrainerConfig, 
         key: "command line" for key, value in flags.items() if value is not None
     }
     check_budget(settings.env, config, horizon=settings.horizon)
+    check_replay_memory(settings.env, config, available=available_memory_bytes())
     return settings, config, given
 
 
@@ -243,6 +250,43 @@ def check_budget(env: EnvRef, config: TrainerConfig, *, horizon: int) -> None:
             f"(over iterations + 1 = {config.iterations + 1} phases), fewer than one "
             f"episode of {horizon} steps in each of the {n_envs} environments"
         )
+
+
+def check_replay_memory(env: EnvRef, config: TrainerConfig, *, available: int | None) -> None:
+    """SAC's replay buffer (`trainer.replay_memory`) must fit in half the memory available
+    (None: unknown, not checked): the rollouts, the reward model and, under `leopard up`, the
+    server and the UI need the rest."""
+    probe = env.make()
+    try:
+        entry = zoo_entry(env.id, probe.action_space)
+        agent = {**entry.hyperparameters, **config.agent}
+        per_transition = transition_bytes(
+            probe.observation_space,
+            probe.action_space,
+            optimize_memory_usage=bool(agent.get("optimize_memory_usage", False)),
+        )
+    finally:
+        probe.close()
+    size = int(agent.get("buffer_size", SB3_BUFFER_SIZE))
+    needed = size * per_transition
+    if entry.algorithm != "SAC" or available is None or needed <= available / 2:
+        return
+    fits = _two_digits(available / 4 / per_transition)
+    raise StartupError(
+        f"SAC's replay buffer of buffer_size {size} transitions ({per_transition / 1e3:.1f} kB "
+        f"each) would take {gigabytes(needed)}, more than half of the {gigabytes(available)} "
+        "of memory available, and every checkpoint writes all of it to disk: set a smaller "
+        f"buffer_size under [agent] in --config, e.g. buffer_size = {fits} "
+        f"({gigabytes(fits * per_transition)})"
+    )
+
+
+def _two_digits(value: float) -> int:
+    """``value`` rounded down to two significant digits (at least 1)."""
+    if value < 100:
+        return max(int(value), 1)
+    scale = 10 ** (len(str(int(value))) - 2)
+    return int(value) // scale * scale
 
 
 def main(options: DaemonOptions) -> int:
