@@ -13,6 +13,7 @@ import json
 import os
 import socket
 import sys
+import tempfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -283,6 +284,18 @@ def checked_env_name(args: argparse.Namespace) -> str:
     return settings.name
 
 
+def directory_problem(directory: Path) -> str | None:
+    """Why ``directory`` cannot hold the stack's data (created if missing); None: it can."""
+    if directory.exists() and not directory.is_dir():
+        return "it is a file, not a directory"
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=directory):
+            return None
+    except OSError as error:
+        return f"cannot be created or written in ({error.strerror})"
+
+
 def run(args: argparse.Namespace) -> int:
     from server.dbcheck import DatabaseUnusable, check_database
     from server.migrate import upgrade
@@ -298,7 +311,10 @@ def run(args: argparse.Namespace) -> int:
     if problem is not None:
         print(f"leopard up: error: {problem}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    args.data_dir.mkdir(parents=True, exist_ok=True)
+    problem = directory_problem(args.data_dir)
+    if problem is not None:
+        print(f"leopard up: error: --data-dir {args.data_dir}: {problem}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     db_url = database_url(args)
     try:
         check_database(db_url)

@@ -6,9 +6,12 @@ import argparse
 import contextlib
 import os
 import signal
+import sys
 import threading
 import warnings
 from pathlib import Path
+
+EXIT_BAD_INPUT = 2  # `leopard up` restarts no child that exits with it
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -47,6 +50,16 @@ def run(args: argparse.Namespace) -> int:
     # warns, which is expected here, not a fault.
     warnings.filterwarnings("ignore", message="Queued a GuiUpdateMessage on a closed connection")
     options = {"cache_dir": args.cache_dir} if args.cache_dir is not None else {}
+    if args.cache_dir is not None:
+        try:
+            args.cache_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as error:
+            print(
+                f"leopard ui: error: --cache-dir {args.cache_dir} cannot be used as a "
+                f"directory ({error.strerror})",
+                file=sys.stderr,
+            )
+            return EXIT_BAD_INPUT
     config = UIConfig(
         server_url=args.server,
         host=args.host,

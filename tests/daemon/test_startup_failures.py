@@ -92,6 +92,17 @@ def test_a_replay_buffer_too_big_for_the_machine_is_refused_before_any_request(
     assert "no server answers" in line
 
 
+def test_a_data_directory_that_cannot_be_written_is_refused_before_any_request(
+    listener: socket.socket, tmp_path: Path
+) -> None:
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    line = refuse(trainer_command(url_of(listener), "some-token", blocker))
+    assert f"cannot write the run directory {blocker / 'runs' / 'e2e'}" in line
+    assert "pass a --data-dir" in line
+    assert not was_contacted(listener)
+
+
 def test_a_run_locked_by_another_process_is_refused_before_any_request(
     listener: socket.socket, tmp_path: Path
 ) -> None:

@@ -167,6 +167,22 @@ def test_bad_input_stops_everything_with_one_line_and_exit_2(
     assert not any(alive(pid) for pid in stack.pids())
 
 
+def test_a_data_directory_that_cannot_be_written_is_bad_input(
+    tmp_path: Path, stacks: list[Up]
+) -> None:
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    for data_dir, expected in [
+        (blocker, "it is a file, not a directory"),
+        (blocker / "data", "cannot be created or written in (Not a directory)"),
+    ]:
+        stack = Up(tmp_path / "data", "--data-dir", str(data_dir))  # the last one counts
+        stacks.append(stack)
+        code, err = stack.finish()
+        assert code == 2, err
+        assert err.strip() == f"leopard up: error: --data-dir {data_dir}: {expected}"
+
+
 @pytest.mark.parametrize("flag", ["--port", "--ui-port"])
 def test_a_port_in_use_stops_everything_with_one_line_naming_it(
     tmp_path: Path, stacks: list[Up], flag: str
@@ -193,7 +209,7 @@ def test_a_trainer_refusing_to_start_stops_the_launcher_at_once(
     data_dir = tmp_path / "data"
     holder = lock_run_directory(data_dir / "runs" / "CliffWalking-v0-s0", "CliffWalking-v0-s0")
     try:
-        stack = Up(data_dir)
+        stack = Up(tmp_path / "data", "--data-dir", str(data_dir))  # the last one counts
         stacks.append(stack)
         code, err = stack.finish()
     finally:

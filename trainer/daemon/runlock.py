@@ -24,8 +24,14 @@ def lock_run_directory(run_dir: Path, run: str) -> IO[str]:
     Raises:
         StartupError: another live process holds the lock.
     """
-    run_dir.mkdir(parents=True, exist_ok=True)
-    handle = (run_dir / LOCK_FILE).open("a+")
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        handle = (run_dir / LOCK_FILE).open("a+")
+    except OSError as error:
+        raise StartupError(
+            f"cannot write the run directory {run_dir} ({error.strerror}); "
+            "pass a --data-dir this process can write in"
+        ) from None
     try:
         fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
