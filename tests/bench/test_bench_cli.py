@@ -154,6 +154,17 @@ def test_bad_arguments_are_clear_cli_errors(tmp_path: Path, flags: list[str], me
     assert not (tmp_path / "jobs").exists()
 
 
+def test_an_output_directory_that_is_a_file_is_a_clear_cli_error(tmp_path: Path) -> None:
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    command = [sys.executable, "-m", "leopard.cli", "bench", "--env", ENV, "--out", str(blocker)]
+    done = subprocess.run(command, capture_output=True, text=True, timeout=120, check=False)
+    assert done.returncode == 2
+    assert done.stderr.strip() == (
+        f"leopard bench: --out {blocker} cannot be used as a directory to write in (File exists)"
+    )
+
+
 def test_true_reward_reference_shares_the_random_rollouts_and_takes_no_feedback(
     tmp_path: Path,
 ) -> None:

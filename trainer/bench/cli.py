@@ -155,12 +155,20 @@ def _run(args: argparse.Namespace) -> int:
         except ValueError as error:
             print(f"leopard bench: {error}", file=sys.stderr)
             return 2
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+            with (out / "command.txt").open("a") as handle:
+                handle.write("leopard " + shlex.join(sys.argv[1:]) + "\n")
+        except OSError as error:
+            print(
+                f"leopard bench: --out {out} cannot be used as a directory to write in "
+                f"({error.strerror})",
+                file=sys.stderr,
+            )
+            return 2
         # Heavy (torch, SB3) and only needed once the arguments are known to be good.
         from trainer.bench.job import prepare_demonstrations, run_job
 
-        out.mkdir(parents=True, exist_ok=True)
-        with (out / "command.txt").open("a") as handle:
-            handle.write("leopard " + shlex.join(sys.argv[1:]) + "\n")
         prepare_demonstrations(jobs, workers=args.workers)
         written = run_jobs(
             jobs,
