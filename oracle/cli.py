@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import logging
 import signal
+import sys
 import threading
 from types import FrameType
 
@@ -64,7 +65,16 @@ def _run_oracle(args: argparse.Namespace) -> int:
 
     from oracle.person import Oracle, OracleConfig
     from oracle.teacher import Teacher
-    from server.client import LeopardAPIError, LeopardClient
+    from server.client import LeopardAPIError, LeopardClient, ServerUnavailable
+    from trainer.demos import RANKING_FILE, find_demo_sets
+
+    if args.demos is not None and not find_demo_sets(args.demos):
+        print(
+            f"leopard oracle: error: --demos {args.demos} holds no demonstrations made by "
+            f"`leopard demos make` (no */{RANKING_FILE} under it)",
+            file=sys.stderr,
+        )
+        return 2
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
     logging.getLogger("httpx").setLevel(logging.WARNING)  # one line per request drowns the log
@@ -90,8 +100,13 @@ def _run_oracle(args: argparse.Namespace) -> int:
             config=OracleConfig(env=args.env, teacher=teacher),
         )
         try:
-            if args.demos is not None:
-                oracle.upload_demonstrations(args.demos)
+            while args.demos is not None:  # uploads are idempotent: retry until it is up
+                try:
+                    oracle.upload_demonstrations(args.demos)
+                    break
+                except ServerUnavailable as error:
+                    log.warning("server unavailable (%s); retrying the demonstrations", error)
+                    idle(oracle.config.idle_seconds)
             _stop_between_requests(stop)
             log.info(
                 "answering %s queries on %s (Ctrl-C stops)", args.env or "every env's", args.server

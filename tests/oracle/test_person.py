@@ -7,6 +7,7 @@ import signal
 import subprocess
 import sys
 import threading
+from pathlib import Path
 
 import gymnasium
 import numpy as np
@@ -205,3 +206,36 @@ def test_the_oracle_logs_its_answers_per_minute_and_stops_after_max_answers(
     assert "answers per minute" in caplog.text
     assert oracle.answer_one() is None  # this labeller has answered everything for the env
     assert len(asked) == 3
+
+
+def test_a_demos_directory_without_demonstrations_is_refused_at_once(tmp_path: Path) -> None:
+    command = [sys.executable, "-m", "leopard.cli", "oracle", "--server", "http://127.0.0.1:9"]
+    command += ["--token", "some-token", "--demos", str(tmp_path)]
+    result = subprocess.run(command, capture_output=True, text=True, timeout=60, check=False)
+    assert result.returncode == 2
+    assert result.stderr.strip() == (
+        f"leopard oracle: error: --demos {tmp_path} holds no demonstrations made by "
+        "`leopard demos make` (no */ranking.json under it)"
+    )
+
+
+def test_the_demonstrations_wait_for_a_server_that_is_away(
+    server: ServerProcess, cliff_demos: dict[str, DemoSet]
+) -> None:
+    """As under `leopard up` while the server restarts: the oracle retries the upload."""
+    server.client("trainer").create_env(CLIFF, array_spec(EnvRef(CLIFF)), fragment_length=16)
+    server.stop()
+    demo_dir = next(iter(cliff_demos.values())).paths[0].parent.parent
+    command = [sys.executable, "-m", "leopard.cli", "oracle", "--server", server.url]
+    command += ["--token", server.tokens["labeller"], "--max-answers", "0", "--env", CLIFF]
+    process = subprocess.Popen([*command, "--demos", str(demo_dir)], stderr=subprocess.PIPE)
+    assert process.stderr is not None
+    first = process.stderr.readline().decode()
+    assert "server unavailable" in first and "retrying the demonstrations" in first
+    server.start()
+    _, rest = process.communicate(timeout=120)
+    assert process.returncode == 0, rest.decode()
+    admin = server.client("admin")
+    for polarity in ("positive", "negative"):
+        assert admin.list_demonstrations(CLIFF, polarity)
+        assert admin.get_ranking(CLIFF, polarity) is not None
