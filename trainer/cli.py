@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+from pathlib import Path
 
 from trainer.env_flags import ENV_HELP, add_env_flags
 
@@ -75,6 +76,23 @@ def _run_demos_make(args: argparse.Namespace) -> int:
         )
     except (EnvError, ConfigError) as error:
         print(f"leopard demos make: error: {error}", file=sys.stderr)
+        return 2
+    most = config.n_selected * config.keep_per_agent
+    if not 1 <= args.n <= most:
+        print(
+            f"leopard demos make: error: --n {args.n}: the {config.n_selected} agents kept give "
+            f"1 to {most} demonstrations ({config.keep_per_agent} episodes each at most)",
+            file=sys.stderr,
+        )
+        return 2
+    try:  # before any agent trains
+        Path(args.out).mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        print(
+            f"leopard demos make: error: --out {args.out} cannot be used as a directory "
+            f"({error.strerror})",
+            file=sys.stderr,
+        )
         return 2
     demo_set = make_demonstrations(
         env, args.polarity, args.n, args.out, seed=args.seed, config=config

@@ -14,6 +14,7 @@ from server.arrays import validate_trajectory
 from tests.support.demos import CLIFF, N_DEMOS, small_demo_config
 from trainer.demos import (
     AgentRun,
+    DemoConfig,
     DemoSet,
     interleave_latest_first,
     make_demonstrations,
@@ -137,3 +138,30 @@ def test_asking_for_more_than_the_pool_holds_is_an_error(demo_dir: Path) -> None
             seed=0,
             config=small_demo_config("positive"),
         )
+
+
+@pytest.mark.parametrize(
+    ("flags", "expected"),
+    [
+        (["--n", "0"], "--n 0: the {kept} agents kept give 1 to {most} demonstrations"),
+        (["--n", "{too_many}"], "--n {too_many}: the {kept} agents kept give 1 to {most}"),
+        (["--n", "1", "--out", "{file}"], "cannot be used as a directory (File exists)"),
+    ],
+)
+def test_bad_demos_make_arguments_are_one_line_before_any_agent_trains(
+    tmp_path: Path, flags: list[str], expected: str
+) -> None:
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    paper = DemoConfig.paper(EnvRef(CLIFF), "positive")
+    most = paper.n_selected * paper.keep_per_agent
+    values = {"file": blocker, "kept": paper.n_selected, "most": most, "too_many": most + 1}
+    out = tmp_path / "demos"
+    command = [sys.executable, "-m", "leopard.cli", "demos", "make", "--env", CLIFF]
+    command += ["--polarity", "positive", "--out", str(out)]
+    command += [flag.format(**values) for flag in flags]
+    result = subprocess.run(command, capture_output=True, text=True, check=False, timeout=120)
+    assert result.returncode == 2
+    (line,) = result.stderr.strip().splitlines()
+    assert line.startswith("leopard demos make: error: ") and expected.format(**values) in line
+    assert not out.exists()  # nothing trained, nothing written
