@@ -12,6 +12,7 @@ import signal
 import sys
 import threading
 from types import FrameType
+from urllib.parse import urlsplit
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -68,6 +69,14 @@ def _run_oracle(args: argparse.Namespace) -> int:
     from server.client import LeopardAPIError, LeopardClient, ServerUnavailable
     from trainer.demos import RANKING_FILE, find_demo_sets
 
+    scheme, host = urlsplit(args.server).scheme, urlsplit(args.server).hostname
+    if scheme not in ("http", "https") or not host:
+        print(
+            f"leopard oracle: error: --server {args.server!r} is not an http(s) URL with a "
+            "host, e.g. http://127.0.0.1:8000",
+            file=sys.stderr,
+        )
+        return 2
     if args.demos is not None and not find_demo_sets(args.demos):
         print(
             f"leopard oracle: error: --demos {args.demos} holds no demonstrations made by "

@@ -46,6 +46,9 @@ def _serve(args: argparse.Namespace) -> int:
     if args.workers < 1:
         print("leopard server: --workers must be at least 1", file=sys.stderr)
         return 2
+    if not 0 < args.port < 65536:  # uvicorn would wait forever on a port it cannot bind
+        print(f"leopard server: --port must lie in 1..65535, got {args.port}", file=sys.stderr)
+        return 2
     _usable_url(args.db, "server")
     settings = _settings(args.db)
     try:

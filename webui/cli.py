@@ -60,15 +60,19 @@ def run(args: argparse.Namespace) -> int:
                 file=sys.stderr,
             )
             return EXIT_BAD_INPUT
-    config = UIConfig(
-        server_url=args.server,
-        host=args.host,
-        port=args.port,
-        token=args.token,
-        clip_height=args.clip_height,
-        ahead=args.ahead,
-        **options,
-    )
+    try:
+        config = UIConfig(
+            server_url=args.server,
+            host=args.host,
+            port=args.port,
+            token=args.token,
+            clip_height=args.clip_height,
+            ahead=args.ahead,
+            **options,
+        )
+    except ValueError as error:  # names the setting: server_url, port, clip_height or ahead
+        print(f"leopard ui: error: {error}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     server = build_server(config)
     print(
         f"leopard ui: http://{config.host}:{server.get_port()} (server {config.server_url})",

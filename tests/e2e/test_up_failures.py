@@ -150,6 +150,7 @@ def recorded_trajectories(data_dir: Path) -> Counter[str]:
         ("PostgreSQL away", ["--db", "postgresql+psycopg://u:p@127.0.0.1:{port}/db"], "refused"),
         ("bad flag", ["--wait-min-answers", "-1"], "command line: wait.min_answers"),
         ("one port for two", ["--port", "8765", "--ui-port", "8765"], "must differ"),
+        ("no such port", ["--port", "99999"], "--port must lie in 1..65535, got 99999"),
     ],
 )
 def test_bad_input_stops_everything_with_one_line_and_exit_2(

@@ -239,3 +239,12 @@ def test_the_demonstrations_wait_for_a_server_that_is_away(
     for polarity in ("positive", "negative"):
         assert admin.list_demonstrations(CLIFF, polarity)
         assert admin.get_ranking(CLIFF, polarity) is not None
+
+
+@pytest.mark.parametrize("url", ["127.0.0.1:8000", "http://"])
+def test_a_server_url_that_is_not_one_is_refused_at_once(url: str) -> None:
+    """It used to retry forever, as if the server were only away."""
+    command = [sys.executable, "-m", "leopard.cli", "oracle", "--server", url, "--token", "t"]
+    result = subprocess.run(command, capture_output=True, text=True, timeout=60, check=False)
+    assert result.returncode == 2
+    assert f"--server {url!r} is not an http(s) URL with a host" in result.stderr

@@ -52,6 +52,22 @@ def test_server_refuses_an_unmigrated_database_naming_the_command(tmp_path: Path
     assert "not migrated" in result.stderr and "leopard db upgrade" in result.stderr
 
 
+@pytest.mark.parametrize(
+    ("flags", "expected"),
+    [
+        (["--port", "99999"], "--port must lie in 1..65535, got 99999"),
+        (["--workers", "0"], "--workers must be at least 1"),
+    ],
+)
+def test_server_refuses_a_port_or_workers_it_cannot_use(
+    tmp_path: Path, flags: list[str], expected: str
+) -> None:
+    """uvicorn waited forever, silent, on port 99999."""
+    result = leopard("server", "--db", f"sqlite:///{tmp_path / 'x.db'}", *flags)
+    assert result.returncode == 2
+    assert result.stderr.strip() == f"leopard server: {expected}"
+
+
 def test_server_refuses_a_newer_database(tmp_path: Path) -> None:
     with temporary_database(tmp_path) as url:
         database = Database(url)
