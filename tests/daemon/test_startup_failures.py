@@ -103,6 +103,16 @@ def test_a_data_directory_that_cannot_be_written_is_refused_before_any_request(
     assert not was_contacted(listener)
 
 
+def test_a_run_name_the_server_would_refuse_makes_no_directory(
+    listener: socket.socket, tmp_path: Path
+) -> None:
+    data_dir = tmp_path / "data"
+    line = refuse(trainer_command(url_of(listener), "token", data_dir, run="../../escape"))
+    assert "--run '../../escape' is not a run name" in line
+    assert not (tmp_path / "escape").exists() and not data_dir.exists()
+    assert not was_contacted(listener)
+
+
 def test_a_run_locked_by_another_process_is_refused_before_any_request(
     listener: socket.socket, tmp_path: Path
 ) -> None:

@@ -8,6 +8,7 @@ is reported in about a second with one line and exit code 2; only then is the he
 from __future__ import annotations
 
 import logging
+import re
 import signal
 import sys
 import threading
@@ -21,6 +22,7 @@ from urllib.parse import urlsplit
 import numpy as np
 
 from server.client import LeopardAPIError, LeopardClient, ServerUnavailable
+from server.schemas import NAME_PATTERN
 from trainer.config import ConfigError, read_config_file
 from trainer.daemon.config import TrainerConfig, load_trainer_config
 from trainer.daemon.preflight import StartupError, check_token, ensure_env
@@ -42,6 +44,7 @@ from trainer.replay_memory import (
 from trainer.zoo import zoo_entry
 
 EXIT_BAD_START = 2
+MAX_RUN_NAME = 200  # as the server's RunName
 
 logger = logging.getLogger("leopard.trainer")
 
@@ -121,6 +124,7 @@ def prepare(options: DaemonOptions, stop: threading.Event) -> Prepared:
         raise StartupError("no token: pass --token or set LEOPARD_TOKEN")
     check_server_url(options.server)
     run = options.run or f"{env.key}-s{config.seed}"
+    check_run_name(run)
     run_dir = options.data_dir / "runs" / run
     run_lock = lock_run_directory(run_dir, run)  # before the server hears of this trainer
     client = LeopardClient(options.server, options.token)
@@ -169,6 +173,16 @@ def check_settings(options: DaemonOptions) -> tuple[EnvSettings, TrainerConfig, 
     check_budget(settings.env, config, horizon=settings.horizon)
     check_replay_memory(settings.env, config, available=available_memory_bytes())
     return settings, config, given
+
+
+def check_run_name(run: str) -> None:
+    """The server's rule for run names, checked before the run directory is made from it
+    (``--run ../x`` would otherwise make a directory outside the data directory)."""
+    if len(run) > MAX_RUN_NAME or not re.fullmatch(NAME_PATTERN, run):
+        raise StartupError(
+            f"--run {run!r} is not a run name: letters, digits and _ . : @ - only, not only "
+            f"dots, at most {MAX_RUN_NAME} characters"
+        )
 
 
 def check_server_url(url: str) -> None:
