@@ -247,7 +247,6 @@ def port_problem(host: str, ports: Mapping[str, int]) -> str | None:
     for flag, port in ports.items():
         if not 0 < port < 65536:
             return f"{flag} must lie in 1..65535, got {port}"
-    for flag, port in ports.items():
         try:
             family, kind, proto, _name, address = socket.getaddrinfo(
                 host, port, type=socket.SOCK_STREAM

@@ -69,8 +69,8 @@ def _run_oracle(args: argparse.Namespace) -> int:
     from server.client import LeopardAPIError, LeopardClient, ServerUnavailable
     from trainer.demos import RANKING_FILE, find_demo_sets
 
-    scheme, host = urlsplit(args.server).scheme, urlsplit(args.server).hostname
-    if scheme not in ("http", "https") or not host:
+    url = urlsplit(args.server)
+    if url.scheme not in ("http", "https") or not url.hostname:
         print(
             f"leopard oracle: error: --server {args.server!r} is not an http(s) URL with a "
             "host, e.g. http://127.0.0.1:8000",

@@ -29,7 +29,7 @@ import gymnasium as gym
 from trainer.envs.defaults import ENV_DEFAULTS
 from trainer.envs.ref import EnvRef
 from trainer.envs.spec import env_horizon
-from trainer.zoo import zoo_entry
+from trainer.zoo import ZooEntry, zoo_entry
 
 DEFAULT_FRAGMENT_LENGTH = 32
 DEFAULT_ROLLOUT_STEPS = 256_000
@@ -46,8 +46,8 @@ class EnvSettings:
         horizon: the fixed episode length.
         defaults: the lowest layer of the trainer's configuration (`load_trainer_config`).
         origins: for each setting, a few words on where its value came from.
-        algorithm: "PPO" or "SAC".
-        agent_source: where the agent's hyperparameters come from, in words.
+        zoo: the agent's settings from RL Zoo (algorithm, n_envs, hyperparameters).
+        observation_space, action_space: the env's spaces, as the agent sees them.
         notes: anything the operator should know (zoo settings that are not applied).
     """
 
@@ -56,9 +56,21 @@ class EnvSettings:
     horizon: int
     defaults: dict[str, Any]
     origins: dict[str, str]
-    algorithm: str
-    agent_source: str
+    zoo: ZooEntry
+    observation_space: gym.Space[Any]
+    action_space: gym.Space[Any]
     notes: tuple[str, ...] = ()
+
+    @property
+    def algorithm(self) -> str:
+        """ "PPO" or "SAC"."""
+        return self.zoo.algorithm
+
+    @property
+    def agent_source(self) -> str:
+        """Where the agent's hyperparameters come from, in words."""
+        source = self.zoo.source
+        return f"RL Zoo {source}" if source else "SB3 defaults (not in RL Zoo)"
 
 
 def server_name(env: EnvRef) -> str:
@@ -73,11 +85,10 @@ def env_settings(env: EnvRef) -> EnvSettings:
     """The paper's table for its envs, inferred settings for any other (module docstring)."""
     probe = env.make()
     try:
-        action_space: gym.Space[Any] = probe.action_space
+        observation_space, action_space = probe.observation_space, probe.action_space
     finally:
         probe.close()
     entry = zoo_entry(env.id, action_space)
-    agent_source = f"RL Zoo {entry.source}" if entry.source else "SB3 defaults (not in RL Zoo)"
     horizon = env_horizon(env)
     table = ENV_DEFAULTS.get(env.id)
     if table is not None and not env.is_generic:
@@ -111,8 +122,9 @@ def env_settings(env: EnvRef) -> EnvSettings:
         horizon=horizon,
         defaults=defaults,
         origins=origins,
-        algorithm=entry.algorithm,
-        agent_source=agent_source,
+        zoo=entry,
+        observation_space=observation_space,
+        action_space=action_space,
         notes=notes,
     )
 

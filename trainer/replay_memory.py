@@ -36,11 +36,9 @@ def _space_bytes(space: gym.Space) -> int:
 
 def _action_bytes(space: gym.Space) -> int:
     """SB3 stores float64 actions as float32; other types as they are."""
-    itemsize = np.dtype(space.dtype).itemsize if space.dtype is not None else 4
-    if space.dtype == np.float64:
-        itemsize = 4
+    dtype = np.float32 if space.dtype is None or space.dtype == np.float64 else space.dtype
     size = int(np.prod(space.shape)) if space.shape else 1
-    return size * itemsize
+    return size * np.dtype(dtype).itemsize
 
 
 def transition_bytes(

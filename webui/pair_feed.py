@@ -25,6 +25,7 @@ from server.schemas import EnvPublic, FragmentRef, QueryLease, QueryPublic
 from trainer.envs.ref import env_of
 from webui.frames import clip_size, decode_clip, encode_clip, side_by_side
 from webui.playback import playback_fps
+from webui.progress import in_task
 from webui.render_ahead import ClipRenderer
 from webui.render_cache import ClipKey
 
@@ -182,7 +183,7 @@ class PairFeed:
 
     def wanted(self, env: str, run: str | None) -> bool:
         """Whether a pair of (env, run) belongs to the chosen task."""
-        return self.task is None or self.task == (env, run) or self.task == (env, None)
+        return in_task(self.task, env, run)
 
     def _api(self) -> LeopardClient:
         api = self.session.api

@@ -96,13 +96,15 @@ def trainer_text(run: RunPublic | None) -> str:
     return line
 
 
+def in_task(task: tuple[str, str | None] | None, env: str, run: str | None) -> bool:
+    """Whether a pair of (env, run) belongs to the chosen ``task``: (env, run), (env, None)
+    for every run of the env, or None for everything."""
+    return task is None or task == (env, run) or task == (env, None)
+
+
 def waiting_in(progress: Progress, task: tuple[str, str | None] | None) -> int:
     """Pairs this labeller could lease now in the chosen (env, run), or anywhere (None)."""
-    if task is None:
-        return progress.waiting
-    env, run = task
-    chosen = [t for t in progress.tasks if t.env == env and run in (None, t.run)]
-    return sum(t.available for t in chosen)
+    return sum(t.available for t in progress.tasks if in_task(task, t.env, t.run))
 
 
 def nothing_to_label_text(

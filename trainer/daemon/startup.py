@@ -41,7 +41,6 @@ from trainer.replay_memory import (
     gigabytes,
     transition_bytes,
 )
-from trainer.zoo import zoo_entry
 
 EXIT_BAD_START = 2
 MAX_RUN_NAME = 200  # as the server's RunName
@@ -170,8 +169,8 @@ def check_settings(options: DaemonOptions) -> tuple[EnvSettings, TrainerConfig, 
     given = {key: "config file" for key in file} | {
         key: "command line" for key, value in flags.items() if value is not None
     }
-    check_budget(settings.env, config, horizon=settings.horizon)
-    check_replay_memory(settings.env, config, available=available_memory_bytes())
+    check_budget(settings, config)
+    check_replay_memory(settings, config, available=available_memory_bytes())
     return settings, config, given
 
 
@@ -244,19 +243,15 @@ def registration(env: EnvRef, *, task: str | None) -> dict[str, Any]:
     }
 
 
-def check_budget(env: EnvRef, config: TrainerConfig, *, horizon: int) -> None:
+def check_budget(settings: EnvSettings, config: TrainerConfig) -> None:
     """Fragments must fit an episode, and the random rollouts must complete at least one
     episode per environment, or there is nothing to draw fragments from."""
+    horizon = settings.horizon
     if config.fragment_length > horizon:
         raise StartupError(
             f"fragment_length {config.fragment_length} exceeds the horizon {horizon}"
         )
-    if config.n_envs is None:
-        probe = env.make()
-        n_envs = zoo_entry(env.id, probe.action_space).n_envs
-        probe.close()
-    else:
-        n_envs = config.n_envs
+    n_envs = config.n_envs or settings.zoo.n_envs
     steps = config.steps_per_iteration
     if steps < n_envs * horizon:
         raise StartupError(
@@ -266,24 +261,23 @@ def check_budget(env: EnvRef, config: TrainerConfig, *, horizon: int) -> None:
         )
 
 
-def check_replay_memory(env: EnvRef, config: TrainerConfig, *, available: int | None) -> None:
+def check_replay_memory(
+    settings: EnvSettings, config: TrainerConfig, *, available: int | None
+) -> None:
     """SAC's replay buffer (`trainer.replay_memory`) must fit in half the memory available
     (None: unknown, not checked): the rollouts, the reward model and, under `leopard up`, the
     server and the UI need the rest."""
-    probe = env.make()
-    try:
-        entry = zoo_entry(env.id, probe.action_space)
-        agent = {**entry.hyperparameters, **config.agent}
-        per_transition = transition_bytes(
-            probe.observation_space,
-            probe.action_space,
-            optimize_memory_usage=bool(agent.get("optimize_memory_usage", False)),
-        )
-    finally:
-        probe.close()
+    if settings.algorithm != "SAC" or available is None:
+        return
+    agent = {**settings.zoo.hyperparameters, **config.agent}
+    per_transition = transition_bytes(
+        settings.observation_space,
+        settings.action_space,
+        optimize_memory_usage=bool(agent.get("optimize_memory_usage", False)),
+    )
     size = int(agent.get("buffer_size", SB3_BUFFER_SIZE))
     needed = size * per_transition
-    if entry.algorithm != "SAC" or available is None or needed <= available / 2:
+    if needed <= available / 2:
         return
     fits = _two_digits(available / 4 / per_transition)
     raise StartupError(
